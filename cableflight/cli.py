@@ -1,0 +1,99 @@
+"""The `cableflight` command: argparse main(argv) -> exit code; no work at import time."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from cableflight import __version__
+from cableflight.errors import CableflightError
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error as one line (and exit code 2), without the usage dump."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="cableflight", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"cableflight {__version__}")
+    parser.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sim = sub.add_parser("simulate-events", help="simulate a DAVIS 346 watching the cable (events + truth)")
+    sim.add_argument("--scene", choices=["indoor", "outdoor"], default="indoor")
+    sim.add_argument("--duration", type=_positive_float, default=5.0, metavar="S", help="seconds (default 5)")
+    sim.add_argument("--seed", type=_seed, default=1, metavar="K")
+    sim.add_argument("--out", type=Path, required=True, metavar="DIR")
+    sim.add_argument("--format", choices=["npz", "h5", "txt"], default="npz", help="events file format")
+
+    est = sub.add_parser("estimate", help="estimate the cable state from an event file")
+    est.add_argument("events", type=Path, metavar="EVENTS")
+    est.add_argument("--config", type=Path, required=True, metavar="CONFIG")
+    est.add_argument("--attitude", type=Path, metavar="CSV", help="t_s,roll_rad,pitch_rad,yaw_rad (B in W)")
+    est.add_argument("--truth", type=Path, metavar="CSV", help="ground truth to compare with")
+    est.add_argument("--out", type=Path, required=True, metavar="EST.csv")
+    est.add_argument("--report", type=Path, metavar="R.json")
+    est.add_argument("--plot", type=Path, metavar="FIG.png")
+
+    demo = sub.add_parser("demo", help="simulate indoor and outdoor scenes, estimate, print the accuracy")
+    demo.add_argument("--out", type=Path, default=Path("cableflight-demo"), metavar="DIR")
+    demo.add_argument("--duration", type=_positive_float, default=4.0, metavar="S")
+    demo.add_argument("--seed", type=_seed, default=1, metavar="K")
+    return parser
+
+
+def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
+    from cableflight import commands
+
+    return {"simulate-events": commands.simulate_events, "estimate": commands.estimate, "demo": commands.demo}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one subcommand; errors print one line to stderr and give a non-zero exit code."""
+    args = _build_parser().parse_args(argv)
+    from cableflight.logs import configure_logging
+
+    configure_logging(args.log_level)
+    try:
+        return _commands()[args.command](args)
+    except CableflightError as exc:
+        print(f"cableflight: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("cableflight: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return EXIT_ERROR
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

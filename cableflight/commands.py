@@ -1,0 +1,192 @@
+"""The work behind each CLI subcommand: read inputs, call the pure core, write outputs, log."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cableflight.config import Config, load_config
+from cableflight.errors import InputFileError
+from cableflight.estimation.attitude import AttitudeTrack
+from cableflight.estimation.offline import EstimateTable, StageClock, estimate_recording
+from cableflight.estimation.report import (
+    TRUTH_HEADER,
+    Accuracy,
+    accuracy,
+    format_accuracy,
+    plot_estimates,
+    stage_timings,
+)
+from cableflight.events.formats import read_events
+from cableflight.events.types import Recording
+from cableflight.logs import get_logger
+from cableflight.tables import read_table, write_table
+
+__all__ = ["EstimateRun", "demo", "estimate", "run_estimate", "simulate_events"]
+
+log = get_logger("cableflight.cli")
+
+ESTIMATE_HEADER = (
+    "t_s", "phi_L_rad", "theta_L_rad", "phi_L_dot_rad_s", "theta_L_dot_rad_s", "u_L_px", "v_L_px", "detected",
+)
+_SUFFIX = {"npz": ".npz", "h5": ".h5", "txt": ".txt"}
+
+
+def simulate_events(args: argparse.Namespace) -> int:
+    """cableflight simulate-events."""
+    from cableflight.sim.recording import write_recording
+    from cableflight.sim.scenes import make_scene, simulate
+
+    spec = make_scene(args.scene, args.seed)
+    with _progress(total=100, unit="%", desc=f"simulating {args.scene}") as bar:
+        last = [0]
+
+        def advance(fraction: float) -> None:
+            step = int(100 * fraction) - last[0]
+            if step > 0:
+                bar.update(step)
+                last[0] += step
+
+        scene = simulate(spec, args.duration, args.seed, progress=advance)
+    paths = write_recording(scene, args.out, "events" + _SUFFIX[args.format])
+    log.info("simulated", scene=args.scene, seed=args.seed, duration_s=args.duration,
+             events=int(scene.events.shape[0]), events_per_s=round(scene.stats["events_per_s"]),
+             out=str(args.out))
+    for name, path in paths.items():
+        print(f"{name:>9}: {path}")
+    return 0
+
+
+@dataclass(frozen=True, slots=True)
+class EstimateRun:
+    """What one `estimate` produced."""
+
+    table: EstimateTable
+    accuracy: Accuracy | None
+    timings: dict[str, dict[str, float]]
+    recording: Recording
+
+
+def _check_sensor(recording: Recording, config: Config, source: Path) -> None:
+    cam = config.camera
+    if recording.width is not None and (recording.width, recording.height) != (cam.width, cam.height):
+        raise InputFileError(
+            f"{source}: recorded by a {recording.width}x{recording.height} sensor, but the config's [camera] "
+            f"is {cam.width}x{cam.height}"
+        )
+    if recording.events.shape[0]:
+        for axis, size in (("x", cam.width), ("y", cam.height)):
+            top = int(recording.events[axis].max())
+            if top >= size:
+                raise InputFileError(f"{source}: event {axis} = {top} lies outside the config's [camera] sensor")
+
+
+def _attitude(path: Path | None) -> AttitudeTrack | None:
+    if path is None:
+        return None
+    cols = read_table(path, ("t_s", "roll_rad", "pitch_rad", "yaw_rad"))
+    return AttitudeTrack.from_samples(np.round(cols["t_s"] * 1e6), cols["roll_rad"], cols["pitch_rad"], cols["yaw_rad"])
+
+
+def run_estimate(events_path: Path, config_path: Path, attitude_path: Path | None = None,
+                 truth_path: Path | None = None) -> EstimateRun:
+    """Read, estimate (timing every stage) and, with truth, score: the core of `estimate`."""
+    config = load_config(config_path)
+    recording = read_events(events_path)
+    _check_sensor(recording, config, events_path)
+    track = _attitude(attitude_path)
+    truth = read_table(truth_path, TRUTH_HEADER) if truth_path is not None else None
+    clock = StageClock()
+    with _progress(total=int(recording.events.shape[0]), unit="ev", desc="estimating") as bar:
+        table = estimate_recording(recording.events, config, track, clock, progress=bar.update)
+    score = accuracy(table, truth) if truth is not None else None
+    return EstimateRun(table, score, stage_timings(clock.samples), recording)
+
+
+def _write_estimates(path: Path, table: EstimateTable) -> None:
+    columns = [table.t_us / 1e6, table.phi_L, table.theta_L, table.phi_L_dot, table.theta_L_dot,
+               table.u_L, table.v_L, table.detected.astype(float)]
+    write_table(path, ESTIMATE_HEADER, columns, ["%.6f"] + ["%.6f"] * 4 + ["%.3f"] * 2 + ["%d"])
+
+
+def _report(run: EstimateRun, events_path: Path) -> dict[str, Any]:
+    rec = run.recording
+    return {
+        "events_file": str(events_path),
+        "format": rec.format,
+        "events": int(rec.events.shape[0]),
+        "duration_s": rec.duration_us / 1e6,
+        "events_per_s": rec.events.shape[0] / max(rec.duration_us / 1e6, 1e-9),
+        "updates": int(run.table.t_us.shape[0]),
+        "accuracy": run.accuracy.as_dict() if run.accuracy else None,
+        "timings_us": run.timings,
+        "machine": {"python": sys.version.split()[0], "platform": platform.platform(),
+                    "processor": platform.processor() or platform.machine()},
+    }
+
+
+def estimate(args: argparse.Namespace) -> int:
+    """cableflight estimate."""
+    run = run_estimate(args.events, args.config, args.attitude, args.truth)
+    _write_estimates(args.out, run.table)
+    if args.report is not None:
+        args.report.write_text(json.dumps(_report(run, args.events), indent=2) + "\n", encoding="utf-8")
+    if args.plot is not None:
+        truth = read_table(args.truth, TRUTH_HEADER) if args.truth is not None else None
+        plot_estimates(run.table, truth, args.plot)
+    total = run.timings.get("total", {})
+    log.info("estimated", updates=int(run.table.t_us.shape[0]), out=str(args.out),
+             update_median_us=round(total.get("median_us", float("nan")), 1),
+             update_p99_us=round(total.get("p99_us", float("nan")), 1))
+    if run.accuracy is not None:
+        print(format_accuracy([(args.events.parent.name or str(args.events), run.accuracy)]))
+    return 0
+
+
+def demo(args: argparse.Namespace) -> int:
+    """cableflight demo: a fresh indoor and outdoor scene through simulate-events and estimate."""
+    from cableflight.sim.recording import write_recording
+    from cableflight.sim.scenes import make_scene, simulate
+
+    rows: list[tuple[str, Accuracy]] = []
+    for name in ("indoor", "outdoor"):
+        out = args.out / name
+        log.info("simulating", scene=name, seed=args.seed, duration_s=args.duration, out=str(out))
+        scene = simulate(make_scene(name, args.seed), args.duration, args.seed)
+        paths = write_recording(scene, out)
+        run = run_estimate(paths["events"], paths["config"], paths["attitude"], paths["truth"])
+        _write_estimates(out / "estimate.csv", run.table)
+        (out / "report.json").write_text(json.dumps(_report(run, paths["events"]), indent=2) + "\n")
+        plot_estimates(run.table, read_table(paths["truth"], TRUTH_HEADER), out / "estimate.png")
+        if run.accuracy is not None:
+            rows.append((f"{name} (seed {args.seed})", run.accuracy))
+    print(format_accuracy(rows))
+    print(f"\nfiles: {args.out}/{{indoor,outdoor}}/ (events, truth, estimate.csv, report.json, estimate.png)")
+    return 0
+
+
+class _NullBar:
+    def update(self, n: float = 1) -> None:
+        """Nothing: not a terminal."""
+
+    def __enter__(self) -> _NullBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+def _progress(total: int, unit: str, desc: str) -> Any:
+    """A tqdm bar on a terminal, nothing when stderr is a pipe or journald."""
+    if not sys.stderr.isatty():
+        return _NullBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, unit_scale=True, desc=desc, leave=False)

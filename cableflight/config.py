@@ -1,0 +1,186 @@
+"""Typed configuration: one frozen pydantic model per subsystem, loaded from a TOML file.
+
+A file that holds only [camera], [mount] and [cable] is complete: every other key has its default.
+Errors name the file, the section and the key: `config.toml: [camera] fx: must be > 0, got -3.0`.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Self
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from cableflight.errors import ConfigError
+
+__all__ = [
+    "CableConfig",
+    "CameraConfig",
+    "Config",
+    "EstimatorConfig",
+    "MountConfig",
+    "load_config",
+    "parse_config",
+]
+
+Vector3 = tuple[float, float, float]
+Matrix3 = tuple[Vector3, Vector3, Vector3]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class CameraConfig(_Section):
+    """Pinhole intrinsics in pixels, origin at the top-left pixel centre (DVS convention)."""
+
+    width: int = Field(default=346, gt=0, le=4096)
+    height: int = Field(default=260, gt=0, le=4096)
+    fx: float = Field(default=250.0, gt=0)
+    fy: float = Field(default=250.0, gt=0)
+    cx: float = 173.0
+    cy: float = 130.0
+    # OpenCV plumb-bob [k1, k2, p1, p2, k3]; None means an ideal pinhole.
+    distortion: tuple[float, float, float, float, float] | None = None
+
+    @model_validator(mode="after")
+    def _principal_point_on_sensor(self) -> Self:
+        if not (0.0 <= self.cx <= self.width and 0.0 <= self.cy <= self.height):
+            raise ValueError(
+                f"principal point ({self.cx}, {self.cy}) lies outside the {self.width}x{self.height} sensor"
+            )
+        return self
+
+
+class MountConfig(_Section):
+    """Camera pose in the body frame B (FLU): x_B = R_BC x_C + t_BC."""
+
+    R_BC: Matrix3 = ((0.0, -1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, -1.0))
+    t_BC: Vector3 = (0.12, 0.0, -0.08)
+
+    @model_validator(mode="after")
+    def _rotation_is_proper(self) -> Self:
+        R = np.asarray(self.R_BC, dtype=float)
+        err = float(np.abs(R @ R.T - np.eye(3)).max())
+        if err > 1e-6 or np.linalg.det(R) < 0:
+            raise ValueError("R_BC must be a proper rotation matrix (orthonormal, det = +1)")
+        return self
+
+
+class CableConfig(_Section):
+    """The cable from its attachment point to the top of the load (the lower end the camera sees).
+
+    The mixed-polarity filter keeps thin structures, whose two edges fall in one voxel: the cable, not
+    the load's silhouette, so the estimated end is where the cable meets the load.
+    """
+
+    length_m: float = Field(default=1.7, gt=0.05, le=50.0)
+    # Attachment point in B; the paper attaches at the CoM, i.e. the origin of B.
+    attach_B: Vector3 = (0.0, 0.0, 0.0)
+    diameter_m: float = Field(default=0.006, gt=0.0, le=0.1)
+    # Where the camera sees the lower end, beyond the cable's end: the tip of a load's silhouette is thin
+    # enough to pass the polarity filter, so the detected end lies on average about the load's radius
+    # further out. Calibrate from a hover recording; 0 for a load no wider than the cable.
+    end_offset_m: float = Field(default=0.0, ge=0.0, le=1.0)
+    load_mass_kg: float = Field(default=0.5, gt=0.0)
+
+
+class EstimatorConfig(_Section):
+    """Section IV of the paper; defaults are Table II's outdoor set and the values tuned in simulation."""
+
+    window_ms: float = Field(default=25.0, gt=0.0, le=500.0)
+    voxel_u_px: int = Field(default=10, ge=1, le=64)
+    voxel_v_px: int = Field(default=3, ge=1, le=64)
+    voxel_ms: float = Field(default=5.0, gt=0.0, le=100.0)
+    # Euclidean clustering in (u px, v px, t ms * time_scale) of the mixed-polarity voxel centroids.
+    cluster_tolerance_px: float = Field(default=8.0, gt=0.0, le=64.0)
+    time_scale_px_per_ms: float = Field(default=1.0, gt=0.0)
+    min_cluster_size: int = Field(default=4, ge=2)
+    # Centroids this close to the cable's line support it, whichever cluster they fell in; a gap longer
+    # than line_max_gap_px along the line ends the cable (noise beyond the load is not the cable).
+    line_support_px: float = Field(default=4.0, gt=0.0)
+    line_max_gap_px: float = Field(default=25.0, gt=0.0)
+    # An end this close to the image border may be the border, not the load: no detection.
+    edge_margin_px: float = Field(default=3.0, ge=0.0)
+    # A cluster whose lower end lies further than this from the predicted lower end is not the cable...
+    gate_px: float = Field(default=40.0, gt=0.0)
+    # ...unless the cable has been lost for this many updates: then the largest cluster re-acquires it.
+    reacquire_after: int = Field(default=10, ge=1)
+    update_period_ms: float = Field(default=5.0, gt=0.0, le=100.0)
+    bezier_order: int = Field(default=3, ge=2, le=12)
+    bezier_points: int = Field(default=100, ge=4, le=2000)
+    # Exponential weights w_i = 2^(-age/half_life): recent measurements count more (paper ref. [29]).
+    bezier_half_life_ms: float = Field(default=250.0, gt=0.0)
+    # Eq. 8 bounds in the image plane; a swinging 1.7 m cable seen at 1.6 m moves at a few hundred px/s.
+    max_speed_px_s: float = Field(default=3000.0, gt=0.0)
+    max_accel_px_s2: float = Field(default=60000.0, gt=0.0)
+    # No estimate (NaN) when the newest accepted measurement is older than this.
+    max_measurement_age_ms: float = Field(default=250.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _window_holds_voxels(self) -> Self:
+        if self.voxel_ms > self.window_ms:
+            raise ValueError(f"voxel_ms ({self.voxel_ms}) must not exceed window_ms ({self.window_ms})")
+        if self.bezier_points <= self.bezier_order:
+            raise ValueError("bezier_points must exceed bezier_order (the fit needs more points than knots)")
+        return self
+
+
+class Config(_Section):
+    """The whole configuration file."""
+
+    camera: CameraConfig = CameraConfig()
+    mount: MountConfig = MountConfig()
+    cable: CableConfig = CableConfig()
+    estimator: EstimatorConfig = EstimatorConfig()
+
+
+def _where(loc: tuple[int | str, ...]) -> str:
+    """('camera', 'fx') -> '[camera] fx'; list indices are appended as [i]."""
+    parts = [str(p) for p in loc]
+    if not parts:
+        return "top level"
+    section, rest = parts[0], parts[1:]
+    if not rest:
+        return f"[{section}]"
+    key = rest[0] + "".join(f"[{p}]" for p in rest[1:])
+    return f"[{section}] {key}"
+
+
+def _describe(error: Any) -> str:
+    msg = str(error["msg"])
+    if error["type"] == "extra_forbidden":
+        return "unknown key (not a setting; check the spelling)"
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    if "input" in error and error["type"] not in ("missing",) and not isinstance(error["input"], dict):
+        msg += f", got {error['input']!r}"
+    return msg
+
+
+def parse_config(data: dict[str, Any], source: str) -> Config:
+    """Validate a parsed TOML document; `source` names it in errors."""
+    try:
+        return Config.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
+        raise ConfigError(f"{source}: {_where(first['loc'])}: {_describe(first)}{more}") from None
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML config file, raising ConfigError with a one-line message."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read config file: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    return parse_config(data, str(p))

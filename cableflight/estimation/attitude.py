@@ -1,0 +1,62 @@
+"""The vehicle attitude along a recording: R_WB and the body rate at any time, from sampled Euler angles."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from cableflight.frames import rotation_zyx
+
+__all__ = ["AttitudeTrack"]
+
+FloatArray = npt.NDArray[np.float64]
+
+# Body rate by central difference over +-5 ms: short against vehicle dynamics, long against sample noise.
+_RATE_HALF_SPAN_US = 5000
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeTrack:
+    """Time-ordered samples (t_us, roll, pitch, yaw), B in W as Rz(yaw) Ry(pitch) Rx(roll)."""
+
+    t_us: npt.NDArray[np.int64]
+    roll: FloatArray
+    pitch: FloatArray
+    yaw: FloatArray  # unwrapped, so interpolation never crosses the +-pi seam the long way
+
+    @classmethod
+    def level(cls) -> AttitudeTrack:
+        """B = W at all times (the indoor rig of the paper, where the world frame is the body frame)."""
+        z = np.zeros(1)
+        return cls(np.zeros(1, dtype=np.int64), z, z, z)
+
+    @classmethod
+    def from_samples(
+        cls, t_us: npt.ArrayLike, roll: npt.ArrayLike, pitch: npt.ArrayLike, yaw: npt.ArrayLike
+    ) -> AttitudeTrack:
+        """Build from samples; yaw is unwrapped here."""
+        return cls(
+            np.asarray(t_us, dtype=np.int64),
+            np.asarray(roll, dtype=float),
+            np.asarray(pitch, dtype=float),
+            np.unwrap(np.asarray(yaw, dtype=float)),
+        )
+
+    def rotation(self, t_us: npt.ArrayLike) -> FloatArray:
+        """R_WB at the given time(s), linear in the Euler angles between samples, held at the ends."""
+        t = np.asarray(t_us, dtype=float)
+        angles = (np.interp(t, self.t_us, a) for a in (self.roll, self.pitch, self.yaw))
+        return rotation_zyx(*angles)
+
+    def body_rate(self, t_us: npt.ArrayLike) -> FloatArray:
+        """omega_B (rad/s) from R_WB(t - d)^T R_WB(t + d), the small-angle log of the relative rotation."""
+        t = np.asarray(t_us, dtype=float)
+        R0 = self.rotation(t - _RATE_HALF_SPAN_US)
+        R1 = self.rotation(t + _RATE_HALF_SPAN_US)
+        dR = np.swapaxes(R0, -1, -2) @ R1
+        w = 0.5 * np.stack(
+            [dR[..., 2, 1] - dR[..., 1, 2], dR[..., 0, 2] - dR[..., 2, 0], dR[..., 1, 0] - dR[..., 0, 1]], axis=-1
+        )
+        return w / (2 * _RATE_HALF_SPAN_US * 1e-6)

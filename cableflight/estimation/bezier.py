@@ -1,0 +1,132 @@
+"""Section IV-C: a Bezier curve through the last N lower-end measurements, fitted by OSQP (Eq. 6-8).
+
+Time is mapped to tau in [0, 1] over [oldest measurement, now], so the estimate is the curve's end point
+c_n and its rate n (c_n - c_{n-1}) / span: no extrapolation past the curve. The velocity and acceleration
+bounds of Eq. 8 are linear in the control points with a constant matrix; only their bounds scale with the
+span, and only P and q change with the data, so one OSQP problem is set up once and updated in place,
+warm-started from the previous solution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import osqp
+from scipy.sparse import csc_matrix, kron
+from scipy.special import comb
+
+__all__ = ["BezierFit", "BezierSettings", "BezierSmoother", "bernstein_matrix", "difference_matrices"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class BezierSettings:
+    """Order n, N measurements kept, weight half-life and the image-plane bounds of Eq. 8."""
+
+    order: int
+    points: int
+    half_life_s: float
+    max_speed_px_s: float
+    max_accel_px_s2: float
+
+
+@dataclass(frozen=True, slots=True)
+class BezierFit:
+    """The curve's value and rate at tau = 1 (now), and the solver's status."""
+
+    u: float
+    v: float
+    u_dot: float
+    v_dot: float
+    control_points: FloatArray  # (n + 1, 2)
+    status: str
+
+
+def bernstein_matrix(tau: FloatArray, order: int) -> FloatArray:
+    """b_{i,n}(tau) for every tau (rows) and i = 0..n (columns)."""
+    i = np.arange(order + 1)
+    coeff = comb(order, i)
+    return coeff * tau[:, None] ** i * (1.0 - tau[:, None]) ** (order - i)
+
+
+def difference_matrices(order: int) -> tuple[FloatArray, FloatArray]:
+    """First and second forward differences of the n + 1 control points (rows n and n - 1)."""
+    eye = np.eye(order + 1)
+    d1 = eye[1:] - eye[:-1]
+    d2 = d1[1:] - d1[:-1]
+    return d1, d2
+
+
+class BezierSmoother:
+    """Fits the constrained curve of Eq. 7-8 to the last N measurements; one OSQP problem, updated in place."""
+
+    def __init__(self, settings: BezierSettings) -> None:
+        self.settings = settings
+        n = settings.order
+        d1, d2 = difference_matrices(n)
+        self._rows_v, self._rows_a = d1.shape[0], d2.shape[0]
+        self._A = csc_matrix(kron(np.eye(2), np.vstack([d1, d2])))
+        self._solver: osqp.OSQP | None = None
+        self._nvar = 2 * (n + 1)
+
+    def problem(
+        self, t_us: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int
+    ) -> tuple[FloatArray, FloatArray, FloatArray, float, FloatArray]:
+        """Bernstein rows B, weights w, measurements (N, 2) centred on the origin, span in s, the origin."""
+        t = t_us.astype(np.float64)
+        span_us = float(t_now_us - t[0])
+        tau = (t - t[0]) / span_us
+        w = np.exp2(-(t_now_us - t) / 1e6 / self.settings.half_life_s)
+        origin = uv[-1].copy()  # centring keeps OSQP's tolerances meaningful in pixels
+        return bernstein_matrix(tau, self.settings.order), w, uv - origin, span_us / 1e6, origin
+
+    def fit(self, t_us: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int) -> BezierFit:
+        """Solve Eq. 7 subject to Eq. 8 over measurements (t_us, uv) and evaluate the curve at t_now_us."""
+        n = self.settings.order
+        if t_us.shape[0] <= n:
+            raise ValueError(f"need more than {n} measurements, have {t_us.shape[0]}")
+        if t_now_us <= int(t_us[0]):
+            raise ValueError("t_now_us must be later than the oldest measurement")
+        B, w, centred, span_s, origin = self.problem(t_us, uv, t_now_us)
+        H = B.T @ (w[:, None] * B)
+        P = np.kron(np.eye(2), 2.0 * H)
+        q = np.concatenate([-2.0 * B.T @ (w * centred[:, 0]), -2.0 * B.T @ (w * centred[:, 1])])
+        x, status = self._solve(P, q, self._bounds(span_s))
+        cp = x.reshape(2, n + 1).T + origin
+        rate = n * (cp[-1] - cp[-2]) / span_s
+        return BezierFit(float(cp[-1, 0]), float(cp[-1, 1]), float(rate[0]), float(rate[1]), cp, status)
+
+    def _bounds(self, span_s: float) -> FloatArray:
+        s = self.settings
+        n = s.order
+        dv = s.max_speed_px_s * span_s / n
+        da = s.max_accel_px_s2 * span_s**2 / (n * (n - 1))
+        one_axis = np.concatenate([np.full(self._rows_v, dv), np.full(self._rows_a, da)])
+        return np.concatenate([one_axis, one_axis])
+
+    def _solve(self, P: FloatArray, q: FloatArray, bound: FloatArray) -> tuple[FloatArray, str]:
+        if self._solver is None:
+            self._solver = osqp.OSQP()
+            # A dense upper-triangular pattern, so later updates keep the same sparsity.
+            P_sparse = csc_matrix(np.triu(np.ones_like(P)))
+            P_sparse.data = _upper_csc_values(P)
+            self._solver.setup(
+                P_sparse, q, self._A, -bound, bound,
+                verbose=False, polishing=False, eps_abs=1e-7, eps_rel=1e-7, max_iter=4000,
+            )
+        else:
+            self._solver.update(Px=_upper_csc_values(P), q=q, l=-bound, u=bound)
+        result = self._solver.solve()
+        status = str(result.info.status)
+        x = np.asarray(result.x, dtype=np.float64)
+        if x.shape != (self._nvar,) or not np.all(np.isfinite(x)):
+            raise FloatingPointError(f"Bezier QP failed: {status}")
+        return x, status
+
+
+def _upper_csc_values(P: FloatArray) -> FloatArray:
+    """The values of P's upper triangle in CSC order (column by column, rows 0..j)."""
+    return P.T[np.tril_indices(P.shape[0])]

@@ -1,0 +1,94 @@
+"""Section IV-B, last step: the line of the cable in the image and the cable's lower end on it.
+
+The image of the cable is the projection of a 3D line through the attachment point A, so it must pass
+through A's projection a (a known point, usually far outside the frame because A sits above the lens).
+Fitting the line through a, rather than freely, leaves one parameter (its angle about a), which a short or
+broken cluster still fixes well. All mixed-polarity centroids close to that line then support it, from
+any cluster: at the swing's turning points the cable makes few events and falls apart into pieces, and
+the piece nearest the load is the one that matters.
+
+Which end is "lower" follows from projective geometry rather than from a fixed image axis. Along the
+image line the visible cable runs from the image border towards the vanishing point of the cable's
+direction, and the load is the last visible point. a lies beyond the load when A is behind the camera
+(z < 0, the usual downward mount) and before the visible part when A is in front of it. So the lower end
+is the supported point nearest a when A is behind the camera, and the farthest from a otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["CableLine", "fit_line", "fit_line_through", "lower_end"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class CableLine:
+    """A 2D line: a point on it and its unit direction, pointing from the visible cable towards the load."""
+
+    origin: FloatArray
+    direction: FloatArray
+
+    def along(self, u: FloatArray, v: FloatArray) -> FloatArray:
+        """Signed coordinate of points along the line from origin (towards the load is positive)."""
+        out: FloatArray = (u - self.origin[0]) * self.direction[0] + (v - self.origin[1]) * self.direction[1]
+        return out
+
+    def across(self, u: FloatArray, v: FloatArray) -> FloatArray:
+        """Signed distance of points from the line, in pixels."""
+        out: FloatArray = -(u - self.origin[0]) * self.direction[1] + (v - self.origin[1]) * self.direction[0]
+        return out
+
+
+def fit_line(u: FloatArray, v: FloatArray, weight: FloatArray | None = None) -> CableLine:
+    """Unconstrained total least squares (principal axis) of weighted points; direction sign arbitrary."""
+    w = np.ones_like(u) if weight is None else weight
+    total = float(w.sum())
+    cu, cv = float(w @ u) / total, float(w @ v) / total
+    du, dv = u - cu, v - cv
+    suu, svv, suv = float(w @ (du * du)), float(w @ (dv * dv)), float(w @ (du * dv))
+    angle = 0.5 * np.arctan2(2.0 * suv, suu - svv)
+    return CableLine(np.array([cu, cv]), np.array([np.cos(angle), np.sin(angle)]))
+
+
+def fit_line_through(attach_h: FloatArray, u: FloatArray, v: FloatArray, weight: FloatArray) -> CableLine:
+    """Least-squares line through the projected attachment point (homogeneous), oriented towards the load.
+
+    For a finite a this is the principal axis of the second moments about a; for a at infinity (A in the
+    camera's plane) every line has the direction a's, and only the offset is fitted.
+    """
+    total = float(weight.sum())
+    if abs(attach_h[2]) < 1e-9 * max(1.0, float(np.hypot(attach_h[0], attach_h[1]))):
+        d = attach_h[:2] / np.hypot(attach_h[0], attach_h[1])
+        centre = np.array([float(weight @ u) / total, float(weight @ v) / total])
+        # The load lies towards a's direction (the limit of the behind-the-camera case).
+        return CableLine(centre, d)
+    a = attach_h[:2] / attach_h[2]
+    du, dv = u - a[0], v - a[1]
+    suu, svv, suv = float(weight @ (du * du)), float(weight @ (dv * dv)), float(weight @ (du * dv))
+    angle = 0.5 * np.arctan2(2.0 * suv, suu - svv)
+    d = np.array([np.cos(angle), np.sin(angle)])
+    # Orient d from a towards the points; then towards the load means back towards a when A is behind.
+    mean_along = float(weight @ (du * d[0] + dv * d[1])) / total
+    if mean_along < 0:
+        d = -d
+    if attach_h[2] < 0:
+        d = -d
+    return CableLine(a, d)
+
+
+def lower_end(line: CableLine, u: FloatArray, v: FloatArray, start: float, max_gap_px: float) -> float:
+    """The along-line coordinate of the lower end: from `start`, step towards the load over supported
+    points as long as no gap between consecutive ones exceeds max_gap_px."""
+    s = np.sort(line.along(u, v))
+    ahead = s[s > start]
+    if ahead.size == 0:
+        return start
+    gaps = np.diff(np.concatenate([[start], ahead]))
+    breaks = np.flatnonzero(gaps > max_gap_px)
+    last = ahead.size if breaks.size == 0 else int(breaks[0])
+    return float(ahead[last - 1]) if last > 0 else start

@@ -1,0 +1,373 @@
+"""The estimator of Section IV as one object: events in, cable state out, at a fixed update period.
+
+Pure: `update()` is given the new events, the update time and the vehicle attitude, and never reads a
+clock, logs or does I/O. An optional StageTimer (given a clock by the caller) records per-stage times.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from cableflight.config import Config, EstimatorConfig
+from cableflight.estimation.bezier import BezierSettings, BezierSmoother
+from cableflight.estimation.camera import CableGeometry
+from cableflight.estimation.clustering import ClusterMetric, GridClusterer
+from cableflight.estimation.line import CableLine, fit_line_through, lower_end
+from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec, VoxelWindow
+from cableflight.events.types import EventArray
+from cableflight.frames import cable_angles, cable_rates
+
+__all__ = [
+    "AttitudeSource",
+    "CableEstimate",
+    "CableDetection",
+    "CableEstimator",
+    "CableMeasurement",
+    "StageTimer",
+    "grid_spec",
+    "select_cable",
+]
+
+FloatArray = npt.NDArray[np.float64]
+END_TIME_REACH = 1.0
+
+
+class AttitudeSource(Protocol):
+    """The vehicle attitude R_WB at any recent time (an interpolated track or telemetry history)."""
+
+    def rotation(self, t_us: npt.ArrayLike) -> FloatArray:
+        """R_WB at the given time(s), shape (..., 3, 3)."""
+        ...
+
+
+class StageTimer(Protocol):
+    """Receives a mark after each stage of an update."""
+
+    def lap(self, stage: str) -> None:
+        """Close the running stage under this name and start the next."""
+
+
+@dataclass(frozen=True, slots=True)
+class CableMeasurement:
+    """One detection: the lower end's pixel (undistorted), when it was seen, and the cluster behind it."""
+
+    t_us: int
+    u: float
+    v: float
+    cluster_size: int
+    line: CableLine
+
+
+@dataclass(frozen=True, slots=True)
+class CableEstimate:
+    """The cable state at t_us in W (Eq. 2-3), and what it was computed from."""
+
+    t_us: int
+    phi_L: float
+    theta_L: float
+    phi_L_dot: float
+    theta_L_dot: float
+    u_L: float
+    v_L: float
+    detected: bool
+    valid: bool  # False until the Bezier has data, and when the newest detection is too old
+    candidates: int
+    cluster_size: int
+
+
+def grid_spec(config: Config) -> VoxelGridSpec:
+    """The voxel grid the [estimator] section asks for, over the [camera] sensor."""
+    est = config.estimator
+    return VoxelGridSpec(
+        width=config.camera.width,
+        height=config.camera.height,
+        voxel_u=est.voxel_u_px,
+        voxel_v=est.voxel_v_px,
+        voxel_us=round(est.voxel_ms * 1000),
+        window_us=round(est.window_ms * 1000),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class CableDetection:
+    """The cable found in one window: its supporting centroids, its line and its lower end (pixels)."""
+
+    cloud: VoxelCloud  # the centroids `members` indexes
+    members: npt.NDArray[np.intp]
+    line: CableLine
+    end: FloatArray
+
+
+def _detect_from_seed(
+    cloud: VoxelCloud,
+    labels: npt.NDArray[np.int64],
+    seed: npt.NDArray[np.intp],
+    settings: EstimatorConfig,
+    attach_h: FloatArray,
+) -> CableDetection | None:
+    """Line through a from the seed cluster, support from clusters lying along it, then the lower end."""
+    line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
+    if np.sqrt(np.mean(line.across(cloud.u[seed], cloud.v[seed]) ** 2)) > settings.line_support_px:
+        return None  # not a line through the attachment point: something on the ground
+    near = _along_line(cloud, labels, line, settings.line_support_px)
+    line = fit_line_through(attach_h, cloud.u[near], cloud.v[near], cloud.count[near])
+    near = _along_line(cloud, labels, line, settings.line_support_px)
+    seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
+    s_end = lower_end(line, cloud.u[near], cloud.v[near], seed_end, settings.line_max_gap_px)
+    members = near[line.along(cloud.u[near], cloud.v[near]) <= s_end + 1e-9]
+    end = line.origin + s_end * line.direction
+    return CableDetection(cloud, members, line, end)
+
+
+def _along_line(
+    cloud: VoxelCloud, labels: npt.NDArray[np.int64], line: CableLine, band_px: float
+) -> npt.NDArray[np.intp]:
+    """Centroids in the band around the line whose cluster lies mostly in it: pieces of the cable.
+
+    A lone centroid or a cluster that only crosses the band (texture on the ground) does not count;
+    outdoors the ground leaves isolated mixed voxels everywhere, some of them on the line's extension.
+    """
+    in_band = np.abs(line.across(cloud.u, cloud.v)) <= band_px
+    size = np.bincount(labels)
+    inside = np.bincount(labels[in_band], minlength=size.size)
+    aligned = (size >= 2) & (2 * inside >= size)
+    return np.flatnonzero(in_band & aligned[labels])
+
+
+def track_cable(
+    cloud: VoxelCloud, previous: CableLine, settings: EstimatorConfig, attach_h: FloatArray
+) -> CableDetection | None:
+    """Fallback when no mixed-polarity cluster is found: follow the cable in all voxels near its last line.
+
+    At the turning points of a swing the cable nearly stops and its leading (OFF) and trailing (ON)
+    edges no longer share voxels, so the polarity filter leaves almost nothing; the cable's events are
+    still there. Inside a band around the last line, voxels with at least two events are taken as the
+    cable, but only if the band stands out from its surroundings (a parallel band beside it holds few
+    voxels), so a busy textured ground never passes for the cable.
+    """
+    band = settings.line_support_px
+    busy = cloud.count >= 2
+    across = previous.across(cloud.u, cloud.v)
+    inside = busy & (np.abs(across) <= band)
+    beside = busy & (np.abs(np.abs(across) - 4 * band) <= band)
+    if int(inside.sum()) < settings.min_cluster_size or 2 * int(beside.sum()) > int(inside.sum()):
+        return None
+    idx = np.flatnonzero(inside)
+    line = fit_line_through(attach_h, cloud.u[idx], cloud.v[idx], cloud.count[idx])
+    along = line.along(cloud.u[idx], cloud.v[idx])
+    s_end = lower_end(line, cloud.u[idx], cloud.v[idx], float(along.min()) - 1e-9, settings.line_max_gap_px)
+    members = idx[along <= s_end + 1e-9]
+    if members.size < settings.min_cluster_size:
+        return None
+    return CableDetection(cloud, members, line, line.origin + s_end * line.direction)
+
+
+def _near(end: FloatArray, predicted_uv: tuple[float, float] | None, gate_px: float) -> bool:
+    """The end lies within the gate of the prediction (always, without a prediction)."""
+    if predicted_uv is None:
+        return True
+    return bool(np.hypot(end[0] - predicted_uv[0], end[1] - predicted_uv[1]) <= gate_px)
+
+
+def _inside(end: FloatArray, width: int, height: int, margin: float) -> bool:
+    """The load end lies in the frame, clear of the border (else the cable leaves the view there)."""
+    return bool(margin <= end[0] <= width - 1 - margin and margin <= end[1] <= height - 1 - margin)
+
+
+def select_cable(
+    cloud: VoxelCloud,
+    labels: npt.NDArray[np.int64],
+    settings: EstimatorConfig,
+    attach_h: FloatArray,
+    predicted_uv: tuple[float, float] | None,
+    width: int,
+    height: int,
+) -> CableDetection | None:
+    """The cable: grown from the largest cluster that lies on a line through the attachment point and
+    whose lower end lies within the gate of the prediction.
+
+    Without a prediction (start, or the cable lost for long), the gate is open. This is the paper's
+    "checks between consecutive clusters": a similar-looking object on the ground may be larger for a
+    moment, but it is not where the cable was a few milliseconds ago.
+    """
+    if labels.size == 0:
+        return None
+    sizes = np.bincount(labels)
+    order = np.argsort(-sizes, kind="stable")
+    by_label = np.argsort(labels, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    for label in order:
+        if sizes[label] < settings.min_cluster_size:
+            return None
+        found = _detect_from_seed(cloud, labels, by_label[starts[label] : starts[label + 1]], settings, attach_h)
+        if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
+            continue
+        if predicted_uv is None:
+            return found
+        if _near(found.end, predicted_uv, settings.gate_px):
+            return found
+    return None
+
+
+class CableEstimator:
+    """Section IV end to end, incremental over a stream of events.
+
+    One departure from the paper, for a camera that turns with the vehicle: each detection is stored as
+    the cable direction in W (through the attitude at the time it was seen), and before every fit the
+    stored directions are re-projected into the camera as it is posed now. The Bezier then smooths what
+    a camera held at the current attitude would have seen, so the vehicle's rotation (vibration, tilting
+    to accelerate) is not smoothed away as if the cable had moved, and Eq. 9-13 apply unchanged. With a
+    level, still vehicle this is exactly the paper's pixel-space fit.
+    """
+
+    def __init__(self, config: Config) -> None:
+        est = config.estimator
+        self.config = config
+        self.spec = grid_spec(config)
+        self.window = VoxelWindow(self.spec)
+        self.clusterer = GridClusterer(self.spec, ClusterMetric(est.cluster_tolerance_px, est.time_scale_px_per_ms))
+        self.geometry = CableGeometry.from_config(config)
+        self.bezier = BezierSmoother(
+            BezierSettings(
+                order=est.bezier_order,
+                points=est.bezier_points,
+                half_life_s=est.bezier_half_life_ms / 1000.0,
+                max_speed_px_s=est.max_speed_px_s,
+                max_accel_px_s2=est.max_accel_px_s2,
+            )
+        )
+        self._attach_h = self.geometry.attach_pixel_homogeneous()
+        self._history_t: deque[int] = deque(maxlen=est.bezier_points)
+        self._history_n_W: deque[FloatArray] = deque(maxlen=est.bezier_points)
+        self._misses = 0
+        self._last: tuple[float, float] | None = None
+        self._line: CableLine | None = None
+        self.last_measurement: CableMeasurement | None = None
+
+    @property
+    def update_period_us(self) -> int:
+        """The fixed period between estimates."""
+        return round(self.config.estimator.update_period_ms * 1000)
+
+    def update(
+        self,
+        events: EventArray,
+        t_now_us: int,
+        attitude: AttitudeSource,
+        timer: StageTimer | None = None,
+    ) -> CableEstimate:
+        """Take the events since the last update (t <= t_now_us) and estimate the cable state at t_now_us."""
+        self.window.advance(events, t_now_us)
+        _lap(timer, "window")
+        cloud = self.window.mixed_voxels()
+        _lap(timer, "polarity_filter")
+        labels = self.clusterer.labels(cloud)
+        _lap(timer, "clustering")
+        measurement = self._measure(cloud, labels, t_now_us)
+        if measurement is not None:
+            self._remember(measurement, attitude)
+        _lap(timer, "line_fit")
+        estimate = self._estimate(t_now_us, attitude, measurement, len(cloud), timer)
+        _lap(timer, "geometry")
+        return estimate
+
+    def _prediction(self) -> tuple[float, float] | None:
+        if self._misses >= self.config.estimator.reacquire_after:
+            return None
+        return self._last
+
+    def _measure(
+        self, cloud: VoxelCloud, labels: npt.NDArray[np.int64], t_now_us: int
+    ) -> CableMeasurement | None:
+        found = select_cable(
+            cloud, labels, self.config.estimator, self._attach_h, self._prediction(),
+            self.spec.width, self.spec.height,
+        )
+        if found is None and self._line is not None and self._prediction() is not None:
+            found = track_cable(self.window.all_voxels(), self._line, self.config.estimator, self._attach_h)
+            if found is not None and not _near(found.end, self._prediction(), self.config.estimator.gate_px):
+                found = None
+        if found is None:
+            self._misses += 1
+            return None
+        members, end, line = found.members, found.end, found.line
+        self._line = line
+        self._misses = 0
+        self._last = (float(end[0]), float(end[1]))
+        u, v = self.geometry.camera.undistort(end[0], end[1])
+        t_us = self._end_time(found.cloud, members, line, end)
+        self.last_measurement = CableMeasurement(
+            min(t_us, t_now_us), float(u), float(v), int(members.size), line
+        )
+        return self.last_measurement
+
+    def _end_time(
+        self, cloud: VoxelCloud, members: npt.NDArray[np.intp], line: CableLine, end: FloatArray
+    ) -> int:
+        """When the end was where it was seen: the mean time of the centroids near it. The window's
+        extreme along the line is its most advanced position, which is not the window's mean time."""
+        s_end = float(line.along(end[:1], end[1:])[0])
+        reach = END_TIME_REACH * max(self.spec.voxel_u, self.spec.voxel_v)
+        near = members[line.along(cloud.u[members], cloud.v[members]) >= s_end - reach]
+        if near.size == 0:
+            near = members
+        return int(round(float(np.average(cloud.t_us[near], weights=cloud.count[near]))))
+
+    def _remember(self, m: CableMeasurement, attitude: AttitudeSource) -> None:
+        """Store the detection as a direction in W (Eq. 10-11 through the attitude when it was seen)."""
+        if self._history_t and m.t_us <= self._history_t[-1]:
+            return
+        n_B, _ = self.geometry.cable_in_body(m.u, m.v, 0.0, 0.0)
+        if not np.all(np.isfinite(n_B)):
+            return
+        self._history_t.append(m.t_us)
+        self._history_n_W.append(attitude.rotation(m.t_us) @ n_B)
+
+    def _pixels_now(self, R_WB_now: FloatArray) -> FloatArray:
+        """Where the stored directions would appear to the camera posed as it is now, shape (N, 2)."""
+        n_W = np.array(self._history_n_W)
+        x_B = self.geometry.length_m * (n_W @ R_WB_now) - self.geometry.p_B
+        x_C = x_B @ self.geometry.R_BC
+        cam = self.geometry.camera
+        return np.column_stack([cam.fx * x_C[:, 0] / x_C[:, 2] + cam.cx, cam.fy * x_C[:, 1] / x_C[:, 2] + cam.cy])
+
+    def _estimate(
+        self,
+        t_now_us: int,
+        attitude: AttitudeSource,
+        measurement: CableMeasurement | None,
+        candidates: int,
+        timer: StageTimer | None,
+    ) -> CableEstimate:
+        max_age_us = self.config.estimator.max_measurement_age_ms * 1000
+        cluster = measurement.cluster_size if measurement else 0
+        detected = measurement is not None
+        ready = len(self._history_t) > self.config.estimator.bezier_order
+        if not ready or t_now_us - self._history_t[-1] > max_age_us:
+            nan = float("nan")
+            return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
+        R_WB = attitude.rotation(t_now_us)
+        uv = self._pixels_now(R_WB)
+        t_hist = np.fromiter(self._history_t, dtype=np.int64, count=len(self._history_t))
+        fit = self.bezier.fit(t_hist, uv, t_now_us)
+        _lap(timer, "bezier")
+        # The virtual camera is held at the current attitude, so n_B_dot is already the rate in W, in B.
+        n_B, n_B_dot = self.geometry.cable_in_body(fit.u, fit.v, fit.u_dot, fit.v_dot)
+        n_W, n_W_dot = R_WB @ n_B, R_WB @ n_B_dot
+        phi, theta = cable_angles(n_W)
+        phi_dot, theta_dot = cable_rates(n_W, n_W_dot)
+        valid = bool(np.all(np.isfinite([phi, theta, phi_dot, theta_dot])))
+        return CableEstimate(
+            t_now_us, float(phi), float(theta), float(phi_dot), float(theta_dot), fit.u, fit.v,
+            detected, valid, candidates, cluster,
+        )
+
+
+def _lap(timer: StageTimer | None, stage: str) -> None:
+    if timer is not None:
+        timer.lap(stage)
