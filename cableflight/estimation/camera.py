@@ -47,6 +47,13 @@ class CameraModel:
         yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
         return xd, yd
 
+    def distort_pixel(self, u: npt.ArrayLike, v: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Ideal pinhole pixel -> the pixel the real lens shows (the inverse of undistort)."""
+        x = (np.asarray(u, dtype=float) - self.cx) / self.fx
+        y = (np.asarray(v, dtype=float) - self.cy) / self.fy
+        xd, yd = self._distort(x, y)
+        return self.fx * xd + self.cx, self.fy * yd + self.cy
+
     def undistort(self, u: npt.ArrayLike, v: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Pixel -> the pixel an ideal pinhole would have seen (fixed-point iteration, as OpenCV does)."""
         ud, vd = np.asarray(u, dtype=float), np.asarray(v, dtype=float)

@@ -34,6 +34,8 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+# A line this many times larger than the gated one (or than every other cluster) re-acquires the cable.
+DOMINANT_RATIO = 3
 END_TIME_REACH = 1.0
 
 
@@ -140,7 +142,11 @@ def _along_line(
 
 
 def track_cable(
-    cloud: VoxelCloud, previous: CableLine, settings: EstimatorConfig, attach_h: FloatArray
+    cloud: VoxelCloud,
+    previous: CableLine,
+    predicted_uv: tuple[float, float],
+    settings: EstimatorConfig,
+    attach_h: FloatArray,
 ) -> CableDetection | None:
     """Fallback when no mixed-polarity cluster is found: follow the cable in all voxels near its last line.
 
@@ -159,9 +165,14 @@ def track_cable(
         return None
     idx = np.flatnonzero(inside)
     line = fit_line_through(attach_h, cloud.u[idx], cloud.v[idx], cloud.count[idx])
-    along = line.along(cloud.u[idx], cloud.v[idx])
-    s_end = lower_end(line, cloud.u[idx], cloud.v[idx], float(along.min()) - 1e-9, settings.line_max_gap_px)
-    members = idx[along <= s_end + 1e-9]
+    u, v = cloud.u[idx], cloud.v[idx]
+    if not (np.hypot(u - predicted_uv[0], v - predicted_uv[1]) <= settings.gate_px).any():
+        return None
+    # Without the polarity filter the load's own silhouette is in the band too, so the end along the line
+    # is not measured here: the line is, and the end is the prediction moved onto it.
+    p = np.asarray(predicted_uv)
+    s_end = float(line.along(p[:1], p[1:])[0])
+    members = idx[line.along(u, v) <= s_end]
     if members.size < settings.min_cluster_size:
         return None
     return CableDetection(cloud, members, line, line.origin + s_end * line.direction)
@@ -201,17 +212,30 @@ def select_cable(
     order = np.argsort(-sizes, kind="stable")
     by_label = np.argsort(labels, kind="stable")
     starts = np.concatenate([[0], np.cumsum(sizes)])
+    largest: CableDetection | None = None
     for label in order:
         if sizes[label] < settings.min_cluster_size:
-            return None
+            break
         found = _detect_from_seed(cloud, labels, by_label[starts[label] : starts[label + 1]], settings, attach_h)
         if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
             continue
-        if predicted_uv is None:
-            return found
+        if largest is None:
+            largest = found
         if _near(found.end, predicted_uv, settings.gate_px):
-            return found
+            # A far larger line elsewhere means the prediction itself went astray: take that one.
+            return largest if largest.members.size > DOMINANT_RATIO * found.members.size else found
+    if largest is not None and _dominant(largest, labels, settings):
+        return largest
     return None
+
+
+def _dominant(found: CableDetection, labels: npt.NDArray[np.int64], settings: EstimatorConfig) -> bool:
+    """The detection is large and far larger than any cluster outside it: nothing else looks like the cable."""
+    if found.members.size < 2 * settings.min_cluster_size:
+        return False
+    sizes = np.bincount(labels)
+    others = np.delete(sizes, np.unique(labels[found.members]))
+    return bool(others.size == 0 or found.members.size > DOMINANT_RATIO * int(others.max()))
 
 
 class CableEstimator:
@@ -288,17 +312,17 @@ class CableEstimator:
             cloud, labels, self.config.estimator, self._attach_h, self._prediction(),
             self.spec.width, self.spec.height,
         )
-        if found is None and self._line is not None and self._prediction() is not None:
-            found = track_cable(self.window.all_voxels(), self._line, self.config.estimator, self._attach_h)
-            if found is not None and not _near(found.end, self._prediction(), self.config.estimator.gate_px):
-                found = None
+        predicted = self._prediction()
+        if found is None and self._line is not None and predicted is not None:
+            found = track_cable(self.window.all_voxels(), self._line, predicted, self.config.estimator,
+                                self._attach_h)
         if found is None:
             self._misses += 1
             return None
         members, end, line = found.members, found.end, found.line
         self._line = line
         self._misses = 0
-        self._last = (float(end[0]), float(end[1]))
+        self._last = (float(end[0]), float(end[1]))  # until the Bezier gives a smoother prediction
         u, v = self.geometry.camera.undistort(end[0], end[1])
         t_us = self._end_time(found.cloud, members, line, end)
         self.last_measurement = CableMeasurement(
@@ -356,6 +380,9 @@ class CableEstimator:
         t_hist = np.fromiter(self._history_t, dtype=np.int64, count=len(self._history_t))
         fit = self.bezier.fit(t_hist, uv, t_now_us)
         _lap(timer, "bezier")
+        if np.isfinite(fit.u) and np.isfinite(fit.v):
+            du, dv = self.geometry.camera.distort_pixel(fit.u, fit.v)
+            self._last = (float(du), float(dv))
         # The virtual camera is held at the current attitude, so n_B_dot is already the rate in W, in B.
         n_B, n_B_dot = self.geometry.cable_in_body(fit.u, fit.v, fit.u_dot, fit.v_dot)
         n_W, n_W_dot = R_WB @ n_B, R_WB @ n_B_dot
