@@ -5,6 +5,8 @@ Everything here is vectorised over leading dimensions; ArduPilot's NED/FRD appea
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -12,6 +14,7 @@ __all__ = [
     "cable_angles",
     "cable_jacobian",
     "cable_rates",
+    "cable_state",
     "cable_vector",
     "euler_zyx",
     "rotation_zyx",
@@ -90,3 +93,17 @@ def cable_rates(n: npt.ArrayLike, n_dot: npt.ArrayLike) -> tuple[FloatArray, Flo
     # cos^2 phi_L vanishes only with the cable horizontal (phi_L = +-90 deg), far outside a flight envelope.
     theta_dot = np.einsum("...i,...i->...", J[..., :, 1], nd) / np.maximum(np.cos(phi) ** 2, 1e-9)
     return phi_dot, theta_dot
+
+
+def cable_state(n: FloatArray, n_dot: FloatArray) -> tuple[float, float, float, float]:
+    """(phi_L, theta_L, phi_L_dot, theta_L_dot) of one unit vector and its rate: cable_angles and
+    cable_rates in scalar arithmetic, for the estimator's per-update path."""
+    norm = math.sqrt(float(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]))
+    nx, ny, nz = float(n[0]) / norm, float(n[1]) / norm, float(n[2]) / norm
+    phi = math.asin(max(-1.0, min(1.0, ny)))
+    theta = math.atan2(-nx, -nz)
+    sp, cp, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+    dx, dy, dz = float(n_dot[0]), float(n_dot[1]), float(n_dot[2])
+    phi_dot = st * sp * dx + cp * dy + ct * sp * dz
+    theta_dot = (-ct * cp * dx + st * cp * dz) / max(cp * cp, 1e-9)
+    return phi, theta, phi_dot, theta_dot

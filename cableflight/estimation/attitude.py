@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,9 +47,28 @@ class AttitudeTrack:
 
     def rotation(self, t_us: npt.ArrayLike) -> FloatArray:
         """R_WB at the given time(s), linear in the Euler angles between samples, held at the ends."""
+        if isinstance(t_us, int | float):
+            return self._rotation_at(float(t_us))
         t = np.asarray(t_us, dtype=float)
         angles = (np.interp(t, self.t_us, a) for a in (self.roll, self.pitch, self.yaw))
         return rotation_zyx(*angles)
+
+    def _rotation_at(self, t: float) -> FloatArray:
+        """One time: a bisection and scalar trigonometry (the estimator asks twice per update)."""
+        ts = self.t_us
+        k = int(np.searchsorted(ts, t, side="right"))
+        if k <= 0 or k >= ts.shape[0]:
+            i = 0 if k <= 0 else ts.shape[0] - 1
+            r, p, y = float(self.roll[i]), float(self.pitch[i]), float(self.yaw[i])
+        else:
+            w = (t - float(ts[k - 1])) / float(ts[k] - ts[k - 1])
+            r, p, y = ((1 - w) * float(a[k - 1]) + w * float(a[k]) for a in (self.roll, self.pitch, self.yaw))
+        cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+        return np.array([
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ])
 
     def body_rate(self, t_us: npt.ArrayLike) -> FloatArray:
         """omega_B (rad/s) from R_WB(t - d)^T R_WB(t + d), the small-angle log of the relative rotation."""

@@ -49,7 +49,8 @@ def bernstein_matrix(tau: FloatArray, order: int) -> FloatArray:
     """b_{i,n}(tau) for every tau (rows) and i = 0..n (columns)."""
     i = np.arange(order + 1)
     coeff = comb(order, i)
-    return coeff * tau[:, None] ** i * (1.0 - tau[:, None]) ** (order - i)
+    out: FloatArray = coeff * tau[:, None] ** i * (1.0 - tau[:, None]) ** (order - i)
+    return out
 
 
 def difference_matrices(order: int) -> tuple[FloatArray, FloatArray]:
@@ -71,6 +72,10 @@ class BezierSmoother:
         self._A = csc_matrix(kron(np.eye(2), np.vstack([d1, d2])))
         self._solver: osqp.OSQP | None = None
         self._nvar = 2 * (n + 1)
+        self._coeff = comb(n, np.arange(n + 1))
+        self._powers = np.arange(n + 1)
+        self._upper = np.tril_indices(self._nvar)  # of P^T: P's upper triangle in CSC order
+        self._P = np.zeros((self._nvar, self._nvar))
 
     def problem(
         self, t_us: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int
@@ -81,7 +86,9 @@ class BezierSmoother:
         tau = (t - t[0]) / span_us
         w = np.exp2(-(t_now_us - t) / 1e6 / self.settings.half_life_s)
         origin = uv[-1].copy()  # centring keeps OSQP's tolerances meaningful in pixels
-        return bernstein_matrix(tau, self.settings.order), w, uv - origin, span_us / 1e6, origin
+        p = self._powers
+        B = self._coeff * tau[:, None] ** p * (1.0 - tau[:, None]) ** (self.settings.order - p)
+        return B, w, uv - origin, span_us / 1e6, origin
 
     def fit(self, t_us: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int) -> BezierFit:
         """Solve Eq. 7 subject to Eq. 8 over measurements (t_us, uv) and evaluate the curve at t_now_us."""
@@ -91,9 +98,11 @@ class BezierSmoother:
         if t_now_us <= int(t_us[0]):
             raise ValueError("t_now_us must be later than the oldest measurement")
         B, w, centred, span_s, origin = self.problem(t_us, uv, t_now_us)
-        H = B.T @ (w[:, None] * B)
-        P = np.kron(np.eye(2), 2.0 * H)
-        q = np.concatenate([-2.0 * B.T @ (w * centred[:, 0]), -2.0 * B.T @ (w * centred[:, 1])])
+        WB = w[:, None] * B
+        k = n + 1
+        P = self._P
+        P[:k, :k] = P[k:, k:] = 2.0 * (B.T @ WB)  # u and v share the Bernstein rows and weights
+        q = (-2.0 * (WB.T @ centred)).T.ravel()
         x, status = self._solve(P, q, self._bounds(span_s))
         cp = x.reshape(2, n + 1).T + origin
         rate = n * (cp[-1] - cp[-2]) / span_s
@@ -108,25 +117,21 @@ class BezierSmoother:
         return np.concatenate([one_axis, one_axis])
 
     def _solve(self, P: FloatArray, q: FloatArray, bound: FloatArray) -> tuple[FloatArray, str]:
+        Px = P.T[self._upper]
         if self._solver is None:
             self._solver = osqp.OSQP()
             # A dense upper-triangular pattern, so later updates keep the same sparsity.
             P_sparse = csc_matrix(np.triu(np.ones_like(P)))
-            P_sparse.data = _upper_csc_values(P)
+            P_sparse.data = Px
             self._solver.setup(
                 P_sparse, q, self._A, -bound, bound,
                 verbose=False, polishing=False, eps_abs=1e-7, eps_rel=1e-7, max_iter=4000,
             )
         else:
-            self._solver.update(Px=_upper_csc_values(P), q=q, l=-bound, u=bound)
-        result = self._solver.solve()
+            self._solver.update(Px=Px, q=q, l=-bound, u=bound)
+        result = self._solver.solve(raise_error=False)  # the status is checked here, not raised
         status = str(result.info.status)
         x = np.asarray(result.x, dtype=np.float64)
         if x.shape != (self._nvar,) or not np.all(np.isfinite(x)):
             raise FloatingPointError(f"Bezier QP failed: {status}")
         return x, status
-
-
-def _upper_csc_values(P: FloatArray) -> FloatArray:
-    """The values of P's upper triangle in CSC order (column by column, rows 0..j)."""
-    return P.T[np.tril_indices(P.shape[0])]

@@ -6,6 +6,7 @@ the attachment point in B, Eq. 10 reads |z R_BC r + p| = l, a quadratic a z^2 + 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,6 +127,29 @@ class CableGeometry:
         n_B = (x_C @ self.R_BC.T + self.p_B) / self.length_m
         n_B_dot = (x_C_dot @ self.R_BC.T) / self.length_m
         return n_B, n_B_dot
+
+    def cable_in_body_at(self, u: float, v: float, u_dot: float, v_dot: float) -> tuple[FloatArray, FloatArray]:
+        """cable_in_body for one pixel, in scalar arithmetic (the per-update path; numpy's per-call
+        overhead dominates for a single point). Same equations, checked against it in the tests."""
+        cam = self.camera
+        rx, ry = (u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy
+        R, p = self.R_BC, self.p_B
+        Rr = R[:, 0] * rx + R[:, 1] * ry + R[:, 2]
+        a = rx * rx + ry * ry + 1.0
+        b = float(Rr @ p)
+        c = float(p @ p) - self.length_m**2
+        disc = b * b - a * c
+        if disc < 0.0:
+            nan = np.full(3, np.nan)
+            return nan, nan
+        z = (-b + math.sqrt(disc)) / a
+        dF_dz = 2.0 * (a * z + b)
+        h_u = -(z * z * 2.0 * rx / cam.fx + 2.0 * z * float(R[:, 0] @ p) / cam.fx) / dF_dz
+        h_v = -(z * z * 2.0 * ry / cam.fy + 2.0 * z * float(R[:, 1] @ p) / cam.fy) / dF_dz
+        z_dot = h_u * u_dot + h_v * v_dot
+        n_B = (z * Rr + p) / self.length_m
+        x_C_dot = np.array([z_dot * rx + z * u_dot / cam.fx, z_dot * ry + z * v_dot / cam.fy, z_dot])
+        return n_B, (R @ x_C_dot) / self.length_m
 
     def attach_pixel_homogeneous(self) -> FloatArray:
         """The attachment point projected to the image in homogeneous form (its z says in front or behind)."""

@@ -15,12 +15,10 @@ from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec
 
-__all__ = ["ClusterMetric", "cluster_points", "euclidean_clusters"]
+__all__ = ["ClusterMetric", "GridClusterer", "cluster_points", "connected_labels", "euclidean_clusters"]
 
 IntArray = npt.NDArray[np.int64]
 
@@ -37,14 +35,35 @@ class ClusterMetric:
         return np.column_stack([cloud.u, cloud.v, cloud.t_us * (self.time_scale_px_per_ms / 1000.0)])
 
 
+def connected_labels(n: int, i: IntArray, j: IntArray) -> IntArray:
+    """Connected components of an undirected graph on n nodes with edges (i, j), labelled 0..k-1.
+
+    Vectorised union-find: hook every edge's larger root onto its smaller one, then halve paths by
+    pointer jumping, until no edge joins two roots. A handful of rounds even for a long chain (the
+    cable), and no sparse-matrix set-up, which costs more than the search at these sizes.
+    """
+    parent = np.arange(n, dtype=np.int64)
+    while i.size:
+        ri, rj = parent[i], parent[j]
+        differ = ri != rj
+        if not differ.any():
+            break
+        i, j, ri, rj = i[differ], j[differ], ri[differ], rj[differ]
+        np.minimum.at(parent, np.maximum(ri, rj), np.minimum(ri, rj))
+        while True:
+            jumped = parent[parent]
+            if np.array_equal(jumped, parent):
+                break
+            parent = jumped
+    _, labels = np.unique(parent, return_inverse=True)
+    return labels.astype(np.int64)
+
+
 def cluster_points(points: npt.NDArray[np.float64], i: IntArray, j: IntArray, tolerance: float) -> IntArray:
     """Connected components of the candidate pairs (i, j) that lie within tolerance; labels per point."""
-    n = points.shape[0]
     d2 = np.sum((points[i] - points[j]) ** 2, axis=1)
     keep = d2 <= tolerance * tolerance
-    graph = coo_matrix((np.ones(int(keep.sum()), dtype=np.int8), (i[keep], j[keep])), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
-    return labels.astype(np.int64)
+    return connected_labels(points.shape[0], i[keep], j[keep])
 
 
 class _NeighbourOffsets:
@@ -71,6 +90,10 @@ class GridClusterer:
         self.spec = spec
         self.metric = metric
         self._near = _NeighbourOffsets(spec, metric)
+        nb, nv, nu = self._lookup_shape
+        self._lookup = np.full(nb * nv * nu, -1, dtype=np.int64)
+        off = self._near.offsets
+        self._offset_lin = (off[:, 2] * nv + off[:, 1]) * nu + off[:, 0]
 
     @cached_property
     def _lookup_shape(self) -> tuple[int, int, int]:
@@ -90,11 +113,10 @@ class GridClusterer:
             raise ValueError("centroids span more time bins than the window holds")
         # A padded dense grid: neighbour lookups never leave it, so no bounds checks are needed.
         lin = (bt * nv + (cloud.cell_v + rv)) * nu + (cloud.cell_u + ru)
-        lookup = np.full(nb * nv * nu, -1, dtype=np.int64)
+        lookup = self._lookup
         lookup[lin] = np.arange(n)
-        off = self._near.offsets
-        off_lin = (off[:, 2] * nv + off[:, 1]) * nu + off[:, 0]
-        neighbour = lookup[lin[:, None] + off_lin[None, :]]
+        neighbour = lookup[lin[:, None] + self._offset_lin[None, :]]
+        lookup[lin] = -1  # leave the grid empty for the next call: cheaper than refilling it
         i, k = np.nonzero(neighbour >= 0)
         j = neighbour[i, k]
         return cluster_points(self.metric.points(cloud), i.astype(np.int64), j, self.metric.tolerance_px)

@@ -76,14 +76,21 @@ class EstimateTable:
     @classmethod
     def of(cls, rows: list[CableEstimate]) -> EstimateTable:
         """Columns of a list of estimates."""
-        def col(name: str, dtype: type) -> npt.NDArray[np.generic]:
-            return np.array([getattr(r, name) for r in rows], dtype=dtype)
+
+        def col(name: str) -> npt.NDArray[np.float64]:
+            return np.array([getattr(r, name) for r in rows], dtype=np.float64)
 
         return cls(
-            col("t_us", np.int64), col("phi_L", float), col("theta_L", float), col("phi_L_dot", float),
-            col("theta_L_dot", float), col("u_L", float), col("v_L", float), col("detected", bool),
-            col("valid", bool),
-        )  # type: ignore[arg-type]
+            t_us=np.array([r.t_us for r in rows], dtype=np.int64),
+            phi_L=col("phi_L"),
+            theta_L=col("theta_L"),
+            phi_L_dot=col("phi_L_dot"),
+            theta_L_dot=col("theta_L_dot"),
+            u_L=col("u_L"),
+            v_L=col("v_L"),
+            detected=np.array([r.detected for r in rows], dtype=bool),
+            valid=np.array([r.valid for r in rows], dtype=bool),
+        )
 
 
 def estimate_recording(

@@ -6,7 +6,7 @@ clock, logs or does I/O. An optional StageTimer (given a clock by the caller) re
 
 from __future__ import annotations
 
-from collections import deque
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -17,15 +17,16 @@ from cableflight.config import Config, EstimatorConfig
 from cableflight.estimation.bezier import BezierSettings, BezierSmoother
 from cableflight.estimation.camera import CableGeometry
 from cableflight.estimation.clustering import ClusterMetric, GridClusterer
+from cableflight.estimation.history import DetectionHistory
 from cableflight.estimation.line import CableLine, fit_line_through, lower_end
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec, VoxelWindow
 from cableflight.events.types import EventArray
-from cableflight.frames import cable_angles, cable_rates
+from cableflight.frames import cable_state
 
 __all__ = [
     "AttitudeSource",
-    "CableEstimate",
     "CableDetection",
+    "CableEstimate",
     "CableEstimator",
     "CableMeasurement",
     "StageTimer",
@@ -117,8 +118,12 @@ def _detect_from_seed(
     if np.sqrt(np.mean(line.across(cloud.u[seed], cloud.v[seed]) ** 2)) > settings.line_support_px:
         return None  # not a line through the attachment point: something on the ground
     near = _along_line(cloud, labels, line, settings.line_support_px)
+    if near.size < settings.min_cluster_size:
+        return None
     line = fit_line_through(attach_h, cloud.u[near], cloud.v[near], cloud.count[near])
     near = _along_line(cloud, labels, line, settings.line_support_px)
+    if near.size < settings.min_cluster_size:
+        return None
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
     s_end = lower_end(line, cloud.u[near], cloud.v[near], seed_end, settings.line_max_gap_px)
     members = near[line.along(cloud.u[near], cloud.v[near]) <= s_end + 1e-9]
@@ -266,8 +271,7 @@ class CableEstimator:
             )
         )
         self._attach_h = self.geometry.attach_pixel_homogeneous()
-        self._history_t: deque[int] = deque(maxlen=est.bezier_points)
-        self._history_n_W: deque[FloatArray] = deque(maxlen=est.bezier_points)
+        self.history = DetectionHistory(est.bezier_points)
         self._misses = 0
         self._last: tuple[float, float] | None = None
         self._line: CableLine | None = None
@@ -340,21 +344,21 @@ class CableEstimator:
         near = members[line.along(cloud.u[members], cloud.v[members]) >= s_end - reach]
         if near.size == 0:
             near = members
-        return int(round(float(np.average(cloud.t_us[near], weights=cloud.count[near]))))
+        return round(float(np.average(cloud.t_us[near], weights=cloud.count[near])))
 
     def _remember(self, m: CableMeasurement, attitude: AttitudeSource) -> None:
         """Store the detection as a direction in W (Eq. 10-11 through the attitude when it was seen)."""
-        if self._history_t and m.t_us <= self._history_t[-1]:
+        newest = self.history.newest_us
+        if newest is not None and m.t_us <= newest:
             return
-        n_B, _ = self.geometry.cable_in_body(m.u, m.v, 0.0, 0.0)
+        n_B, _ = self.geometry.cable_in_body_at(m.u, m.v, 0.0, 0.0)
         if not np.all(np.isfinite(n_B)):
             return
-        self._history_t.append(m.t_us)
-        self._history_n_W.append(attitude.rotation(m.t_us) @ n_B)
+        self.history.append(m.t_us, attitude.rotation(m.t_us) @ n_B)
 
     def _pixels_now(self, R_WB_now: FloatArray) -> FloatArray:
         """Where the stored directions would appear to the camera posed as it is now, shape (N, 2)."""
-        n_W = np.array(self._history_n_W)
+        n_W = self.history.directions()
         x_B = self.geometry.length_m * (n_W @ R_WB_now) - self.geometry.p_B
         x_C = x_B @ self.geometry.R_BC
         cam = self.geometry.camera
@@ -371,24 +375,22 @@ class CableEstimator:
         max_age_us = self.config.estimator.max_measurement_age_ms * 1000
         cluster = measurement.cluster_size if measurement else 0
         detected = measurement is not None
-        ready = len(self._history_t) > self.config.estimator.bezier_order
-        if not ready or t_now_us - self._history_t[-1] > max_age_us:
+        newest = self.history.newest_us
+        ready = len(self.history) > self.config.estimator.bezier_order
+        if not ready or newest is None or t_now_us - newest > max_age_us:
             nan = float("nan")
             return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
         R_WB = attitude.rotation(t_now_us)
         uv = self._pixels_now(R_WB)
-        t_hist = np.fromiter(self._history_t, dtype=np.int64, count=len(self._history_t))
-        fit = self.bezier.fit(t_hist, uv, t_now_us)
+        fit = self.bezier.fit(self.history.times_us(), uv, t_now_us)
         _lap(timer, "bezier")
         if np.isfinite(fit.u) and np.isfinite(fit.v):
             du, dv = self.geometry.camera.distort_pixel(fit.u, fit.v)
             self._last = (float(du), float(dv))
         # The virtual camera is held at the current attitude, so n_B_dot is already the rate in W, in B.
-        n_B, n_B_dot = self.geometry.cable_in_body(fit.u, fit.v, fit.u_dot, fit.v_dot)
-        n_W, n_W_dot = R_WB @ n_B, R_WB @ n_B_dot
-        phi, theta = cable_angles(n_W)
-        phi_dot, theta_dot = cable_rates(n_W, n_W_dot)
-        valid = bool(np.all(np.isfinite([phi, theta, phi_dot, theta_dot])))
+        n_B, n_B_dot = self.geometry.cable_in_body_at(fit.u, fit.v, fit.u_dot, fit.v_dot)
+        phi, theta, phi_dot, theta_dot = cable_state(R_WB @ n_B, R_WB @ n_B_dot)
+        valid = all(math.isfinite(x) for x in (phi, theta, phi_dot, theta_dot))
         return CableEstimate(
             t_now_us, float(phi), float(theta), float(phi_dot), float(theta_dot), fit.u, fit.v,
             detected, valid, candidates, cluster,

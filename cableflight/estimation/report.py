@@ -11,7 +11,7 @@ import numpy.typing as npt
 
 from cableflight.estimation.offline import EstimateTable
 
-__all__ = ["Accuracy", "TRUTH_HEADER", "accuracy", "format_accuracy", "plot_estimates", "stage_timings"]
+__all__ = ["TRUTH_HEADER", "Accuracy", "accuracy", "format_accuracy", "plot_estimates", "stage_timings"]
 
 TRUTH_HEADER = ("t_s", "phi_L_rad", "theta_L_rad", "phi_L_dot_rad_s", "theta_L_dot_rad_s")
 _QUANTITIES = ("phi_L", "theta_L", "phi_L_dot", "theta_L_dot")
@@ -49,7 +49,10 @@ def accuracy(table: EstimateTable, truth: dict[str, npt.NDArray[np.float64]]) ->
     rmse = np.rad2deg(np.sqrt(np.mean(err**2, axis=0))) if err.size else np.full(4, np.nan)
     n = int(inside.sum())
     return Accuracy(
-        *(float(x) for x in rmse),
+        rmse_phi_L_deg=float(rmse[0]),
+        rmse_theta_L_deg=float(rmse[1]),
+        rmse_phi_L_dot_deg_s=float(rmse[2]),
+        rmse_theta_L_dot_deg_s=float(rmse[3]),
         detection_rate=float(table.detected[inside].mean()) if n else 0.0,
         valid_rate=float(ok.sum() / n) if n else 0.0,
         updates=n,

@@ -24,6 +24,7 @@ __all__ = ["VoxelCloud", "VoxelGridSpec", "VoxelWindow", "voxelize"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
+_ON_SCALE = float(2**26)
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,6 +105,7 @@ class VoxelWindow:
         self._sum_dt = np.zeros(n)  # t minus the start of its time bin, so sums stay small and exact
         self._slot_bin = np.full(spec.slots, -1, dtype=np.int64)
         self._chunks: deque[_Chunk] = deque()
+        self._pending: list[tuple[_Chunk, int, int, float]] = []
         self._t_now = -(2**62)
         self.dropped_late = 0
 
@@ -129,27 +131,44 @@ class VoxelWindow:
         self._chunks.append(chunk)
         bins = chunk.bin
         self._slot_bin[bins % self.spec.slots] = bins
-        self._accumulate(chunk, 0, len(chunk.t), 1.0)
+        self._pending.append((chunk, 0, len(chunk.t), 1.0))
 
     def _expire(self, oldest_kept: int) -> None:
         while self._chunks:
             chunk = self._chunks[0]
             end = int(np.searchsorted(chunk.t, oldest_kept, side="right"))
             if end > chunk.start:
-                self._accumulate(chunk, chunk.start, end, -1.0)
+                self._pending.append((chunk, chunk.start, end, -1.0))
                 chunk.start = end
             if chunk.start < len(chunk.t):
-                return
+                break
             self._chunks.popleft()
+        self._accumulate()
 
-    def _accumulate(self, chunk: _Chunk, lo: int, hi: int, sign: float) -> None:
-        cell = chunk.cell[lo:hi]
+    def _accumulate(self) -> None:
+        """Apply every pending addition and removal in one bincount per quantity."""
+        if not self._pending:
+            return
+        parts = self._pending
+        self._pending = []
+        cell = np.concatenate([c.cell[lo:hi] for c, lo, hi, _ in parts])
+        sign = np.concatenate([np.full(hi - lo, s) for _, lo, hi, s in parts])
         n = self._count.shape[0]
-        self._count += sign * np.bincount(cell, minlength=n)
-        self._on += sign * np.bincount(cell, weights=chunk.p[lo:hi], minlength=n)
-        self._sum_x += sign * np.bincount(cell, weights=chunk.x[lo:hi], minlength=n)
-        self._sum_y += sign * np.bincount(cell, weights=chunk.y[lo:hi], minlength=n)
-        self._sum_dt += sign * np.bincount(cell, weights=chunk.dt[lo:hi], minlength=n)
+
+        def total(column: str) -> FloatArray:
+            w = np.concatenate([getattr(c, column)[lo:hi] for c, lo, hi, _ in parts]) * sign
+            out: FloatArray = np.bincount(cell, weights=w, minlength=n).astype(np.float64, copy=False)
+            return out
+
+        # Count and ON count in one pass: each event weighs 1 + ON * 2^26, exact in float64 and
+        # decodable as long as no voxel holds 2^26 events.
+        packed = total("unit_on")
+        on = np.rint(packed / _ON_SCALE)  # |count change| per update is far below 2^25
+        self._on += on
+        self._count += packed - on * _ON_SCALE
+        self._sum_x += total("x")
+        self._sum_y += total("y")
+        self._sum_dt += total("dt")
 
     def mixed_voxels(self) -> VoxelCloud:
         """Centroids of the voxels holding both polarities (mean polarity strictly inside (0, 1))."""
@@ -182,11 +201,12 @@ class VoxelWindow:
 class _Chunk:
     """Events of one advance() with their voxel cell, kept until every one of them has left the window."""
 
-    __slots__ = ("bin", "cell", "dt", "p", "start", "t", "x", "y")
+    __slots__ = ("bin", "cell", "dt", "p", "start", "t", "unit_on", "x", "y")
 
     def __init__(self, t: IntArray, x: FloatArray, y: FloatArray, p: FloatArray, spec: VoxelGridSpec) -> None:
         self.t = t
         self.x, self.y, self.p = x, y, p
+        self.unit_on = 1.0 + p * _ON_SCALE
         bins = t // spec.voxel_us
         # t is sorted and the window spans fewer bins than there are slots, so a range is exact.
         self.bin = np.arange(bins[0], bins[-1] + 1) if bins.size else bins

@@ -1,8 +1,9 @@
 """Vehicle motion for simulated scenes: a smooth analytic path and the attitude a multirotor needs for it.
 
 Position is a sum of sinusoids (the vehicle is already flying when the recording starts), so velocity and
-acceleration are exact derivatives and the pendulum sees the true pivot acceleration. Roll and pitch tilt the thrust axis along a + g e_z (as a
-multirotor must to accelerate), plus a small vibration; yaw drifts slowly.
+acceleration are exact derivatives and the pendulum sees the true pivot acceleration. Roll and pitch tilt
+the thrust axis along a + g e_z (as a multirotor must to accelerate), plus a small vibration; yaw drifts
+slowly.
 """
 
 from __future__ import annotations
@@ -79,8 +80,8 @@ class WanderingFlight:
             omega_rad_s=omega,
             phase_rad=rng.uniform(0, 2 * np.pi, size=(k, 3)),
             yaw_rate_rad_s=float(rng.uniform(-0.15, 0.15)),
-            vibration_rad=float(np.deg2rad(rng.uniform(0.5, 1.5))),
-            vibration_hz=rng.uniform(3.0, 8.0, size=2),
+            vibration_rad=float(np.deg2rad(rng.uniform(0.2, 0.6))),
+            vibration_hz=rng.uniform(2.0, 6.0, size=2),
         )
 
     def _wave(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -93,7 +94,8 @@ class WanderingFlight:
 
     def position(self, t_s: float) -> FloatArray:
         x, _, _ = self._wave(t_s)
-        return x + np.array([0.0, 0.0, self.height_m])
+        out: FloatArray = x + np.array([0.0, 0.0, self.height_m])
+        return out
 
     def acceleration(self, t_s: float) -> FloatArray:
         _, _, a = self._wave(t_s)

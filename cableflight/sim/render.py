@@ -8,6 +8,7 @@ the load (a sphere, drawn as a disc) and the cable (a thin cylinder, drawn as a 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,8 @@ class GroundTexture:
         spectrum[0, 0] = 0.0
         field = np.real(np.fft.ifft2(spectrum))
         field /= field.std()
+        # Log-normal radiance: sunlit and shadowed ground spans a decade or more, which the sensor's
+        # logarithmic pixels see as smooth large-scale gradients.
         self.reflectance = mean * np.exp(log_contrast * field)
         self._flat = self.reflectance.ravel()
         self.texel_m = texel_m
@@ -135,7 +138,7 @@ class SceneRenderer:
         if centre_C[2] <= _NEAR_M + radius_m:
             return
         u, v = self.camera.project(centre_C)
-        r_px = self.camera.fx * radius_m / float(np.sqrt(max(centre_C @ centre_C - radius_m**2, 1e-9)))
+        r_px = self.camera.fx * radius_m / math.sqrt(max(float(centre_C @ centre_C) - radius_m**2, 1e-9))
         box = self._box(np.array([u]), np.array([v]), r_px + 2)
         if box is None:
             return

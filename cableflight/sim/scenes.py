@@ -104,11 +104,12 @@ def _outdoor(rng: np.random.Generator) -> SceneSpec:
     return SceneSpec(
         name="outdoor",
         config=config,
-        motion=WanderingFlight.random(rng, height_m=8.0, speed_m_s=1.2),
-        ground=GroundTexture(rng, 2048, 0.02, beta=1.4, mean=0.3, log_contrast=0.35),
+        motion=WanderingFlight.random(rng, height_m=8.0, speed_m_s=1.5),
+        ground=GroundTexture(rng, 2048, 0.006, beta=2.2, mean=0.3, log_contrast=2.5),
         ground_z_m=0.0,
         initial=_initial_state(rng, 8.0),
-        dvs=DvsParameters(noise_rate_hz=0.5),
+        # A sensitive threshold and the FPGA's background-activity filter on (little noise left).
+        dvs=DvsParameters(threshold=0.17, noise_rate_hz=0.1),
         cable_reflectance=0.05,
         load_reflectance=0.08,
         load_radius_m=0.08,

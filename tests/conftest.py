@@ -1,0 +1,19 @@
+"""Shared fixtures: short simulated recordings, made once per test session (simulation is the slow part)."""
+
+from __future__ import annotations
+
+import pytest
+
+from cableflight.sim.scenes import SimulatedScene, make_scene, simulate
+
+
+@pytest.fixture(scope="session")
+def indoor_scene() -> SimulatedScene:
+    """2.5 s of the indoor rig (seed 11): enough for a swing through both turning points."""
+    return simulate(make_scene("indoor", 11), 2.5, 11)
+
+
+@pytest.fixture(scope="session")
+def outdoor_scene() -> SimulatedScene:
+    """1.2 s of outdoor flight (seed 12) over textured ground."""
+    return simulate(make_scene("outdoor", 12), 1.2, 12)

@@ -1,0 +1,73 @@
+"""End to end on simulated scenes: accuracy against the truth, and the fast path against the reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cableflight.estimation.attitude import AttitudeTrack
+from cableflight.estimation.offline import EstimateTable, estimate_recording, iter_updates
+from cableflight.estimation.pipeline import CableEstimator
+from cableflight.estimation.reference import reference_estimator
+from cableflight.estimation.report import TRUTH_HEADER, accuracy
+from cableflight.events import make_events
+from cableflight.sim.scenes import SimulatedScene
+
+
+def _truth(scene: SimulatedScene) -> dict[str, np.ndarray]:
+    return dict(zip(TRUTH_HEADER, [scene.t_us / 1e6, *scene.truth.T], strict=True))
+
+
+def _estimate(scene: SimulatedScene) -> EstimateTable:
+    return estimate_recording(scene.events, scene.config, AttitudeTrack.from_samples(scene.t_us, *scene.attitude.T))
+
+
+def test_indoor_accuracy_and_detection(indoor_scene: SimulatedScene) -> None:
+    table = _estimate(indoor_scene)
+    score = accuracy(table, _truth(indoor_scene))
+    print(score)
+    assert score.detection_rate >= 0.98
+    assert score.rmse_phi_L_deg <= 1.0
+    assert score.rmse_theta_L_deg <= 1.5
+    assert score.rmse_phi_L_dot_deg_s <= 15.0
+    # One estimate every 5 ms whatever the event rate.
+    np.testing.assert_array_equal(np.diff(table.t_us), 5000)
+
+
+def test_outdoor_accuracy_and_detection(outdoor_scene: SimulatedScene) -> None:
+    table = _estimate(outdoor_scene)
+    score = accuracy(table, _truth(outdoor_scene))
+    print(score)
+    assert outdoor_scene.stats["events_per_s"] >= 1.5e6
+    assert score.detection_rate >= 0.95
+    assert score.rmse_phi_L_deg <= 2.0
+    assert score.rmse_theta_L_deg <= 2.5
+
+
+def test_without_attitude_the_outdoor_estimate_is_worse(outdoor_scene: SimulatedScene) -> None:
+    """The vehicle's attitude matters: dropping it must cost accuracy (B != W outdoors)."""
+    with_att = accuracy(_estimate(outdoor_scene), _truth(outdoor_scene))
+    without = accuracy(estimate_recording(outdoor_scene.events, outdoor_scene.config), _truth(outdoor_scene))
+    assert without.rmse_phi_L_deg + without.rmse_theta_L_deg > with_att.rmse_phi_L_deg + with_att.rmse_theta_L_deg
+
+
+def test_incremental_estimator_equals_the_from_scratch_reference(indoor_scene: SimulatedScene) -> None:
+    fast, ref = CableEstimator(indoor_scene.config), reference_estimator(indoor_scene.config)
+    track = AttitudeTrack.level()
+    compared = 0
+    for t_now, batch in iter_updates(indoor_scene.events[:200_000], fast.update_period_us):
+        a, b = fast.update(batch, t_now, track), ref.update(batch, t_now, track)
+        assert a.detected == b.detected and a.candidates == b.candidates
+        if a.valid:
+            assert a.phi_L == pytest.approx(b.phi_L, abs=1e-6)
+            assert a.theta_L == pytest.approx(b.theta_L, abs=1e-6)
+            compared += 1
+    assert compared > 50
+
+
+def test_no_events_gives_invalid_estimates_not_errors(indoor_scene: SimulatedScene) -> None:
+    estimator = CableEstimator(indoor_scene.config)
+    empty = make_events([], [], [], [])
+    for k in range(1, 20):
+        est = estimator.update(empty, k * 5000, AttitudeTrack.level())
+        assert not est.detected and not est.valid and np.isnan(est.phi_L)

@@ -1,0 +1,73 @@
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cableflight.estimation.voxels import VoxelGridSpec, VoxelWindow, voxelize
+from cableflight.events import make_events
+
+SPEC = VoxelGridSpec(width=40, height=30, voxel_u=5, voxel_v=5, voxel_us=10_000, window_us=25_000)
+
+
+def test_centroid_and_mean_polarity_of_hand_made_voxels() -> None:
+    # Three events in voxel (0, 0, bin 0), two ON; one OFF event alone in voxel (1, 0, bin 0).
+    events = make_events([1000, 2000, 3000, 4000], [0, 2, 4, 7], [1, 1, 4, 2], [1, 1, 0, 0])
+    window = VoxelWindow(SPEC)
+    window.advance(events, 5000)
+    cloud = window.all_voxels()
+    order = np.argsort(cloud.u)
+    np.testing.assert_allclose(cloud.u[order], [2.0, 7.0])
+    np.testing.assert_allclose(cloud.v[order], [2.0, 2.0])
+    np.testing.assert_allclose(cloud.t_us[order], [2000.0, 4000.0])
+    np.testing.assert_allclose(cloud.polarity[order], [2 / 3, 0.0])
+    np.testing.assert_allclose(cloud.count[order], [3, 1])
+    mixed = window.mixed_voxels()
+    assert len(mixed) == 1 and mixed.u[0] == 2.0
+
+
+def test_single_polarity_voxels_are_filtered_out() -> None:
+    events = make_events([100, 200, 300, 400], [1, 1, 20, 20], [1, 1, 20, 20], [1, 1, 0, 0])
+    window = VoxelWindow(SPEC)
+    window.advance(events, 500)
+    assert len(window.all_voxels()) == 2
+    assert len(window.mixed_voxels()) == 0
+
+
+def test_events_leave_the_window_exactly() -> None:
+    events = make_events([1000, 9000], [1, 2], [1, 2], [1, 0])  # one voxel: 10 ms bins
+    window = VoxelWindow(SPEC)
+    window.advance(events, 9000)
+    assert len(window.mixed_voxels()) == 1
+    window.advance(events[:0], 26_000)  # the first event is now older than 25 ms
+    assert len(window) == 1
+    assert len(window.mixed_voxels()) == 0
+    window.advance(events[:0], 100_000)
+    assert len(window) == 0 and len(window.all_voxels()) == 0
+
+
+def _stream(seed: int, n: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.integers(0, 200_000, n))
+    return make_events(t, rng.integers(0, 40, n), rng.integers(0, 30, n), rng.integers(0, 2, n))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 3000), st.integers(500, 9000))
+def test_incremental_window_equals_voxelising_from_scratch(seed: int, n: int, period_us: int) -> None:
+    events = _stream(seed, n)
+    window = VoxelWindow(SPEC)
+    lo = 0
+    for t_now in range(period_us, 200_000 + period_us, period_us):
+        hi = int(np.searchsorted(events["t"], t_now, side="right"))
+        window.advance(events[lo:hi], t_now)
+        lo = hi
+        inside = events[(events["t"] > t_now - SPEC.window_us) & (events["t"] <= t_now)]
+        expected = voxelize(SPEC, inside)
+        got = window.all_voxels()
+        key_e = (expected.cell_t * 1000 + expected.cell_u) * 100 + expected.cell_v
+        key_g = (got.cell_t * 1000 + got.cell_u) * 100 + got.cell_v
+        oe, og = np.argsort(key_e), np.argsort(key_g)
+        np.testing.assert_array_equal(key_e[oe], key_g[og])
+        for field in ("u", "v", "t_us", "polarity", "count"):
+            np.testing.assert_allclose(getattr(got, field)[og], getattr(expected, field)[oe], rtol=0, atol=1e-6)

@@ -1,0 +1,135 @@
+"""The command line as a user meets it: real subcommands on real files, one-line errors, exit codes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cableflight.cli import main
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("rec")
+    assert main(["simulate-events", "--scene", "indoor", "--duration", "1.0", "--seed", "3", "--out", str(out)]) == 0
+    return out
+
+
+def test_simulate_events_writes_a_complete_recording(recording: Path) -> None:
+    for name in ("events.npz", "truth.csv", "attitude.csv", "config.toml"):
+        assert (recording / name).stat().st_size > 0
+    assert (recording / "truth.csv").read_text().splitlines()[0] == (
+        "t_s,phi_L_rad,theta_L_rad,phi_L_dot_rad_s,theta_L_dot_rad_s"
+    )
+
+
+def test_estimate_writes_csv_report_and_plot(recording: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = recording / "est.csv"
+    code = main(
+        [
+            "estimate",
+            str(recording / "events.npz"),
+            "--config",
+            str(recording / "config.toml"),
+            "--attitude",
+            str(recording / "attitude.csv"),
+            "--truth",
+            str(recording / "truth.csv"),
+            "--out",
+            str(out),
+            "--report",
+            str(recording / "r.json"),
+            "--plot",
+            str(recording / "fig.png"),
+        ]
+    )
+    assert code == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == "t_s,phi_L_rad,theta_L_rad,phi_L_dot_rad_s,theta_L_dot_rad_s,u_L_px,v_L_px,detected"
+    assert len(lines) == 1 + 200  # 1 s at 5 ms
+    report = json.loads((recording / "r.json").read_text())
+    assert report["accuracy"]["detection_rate"] > 0.9
+    assert report["timings_us"]["total"]["median_us"] > 0
+    assert {"window", "clustering", "bezier"} <= report["timings_us"].keys()
+    assert (recording / "fig.png").read_bytes()[:4] == b"\x89PNG"
+    assert "phi_L" in capsys.readouterr().out
+
+
+def test_estimate_without_attitude_or_truth(recording: Path) -> None:
+    assert (
+        main(
+            [
+                "estimate",
+                str(recording / "events.npz"),
+                "--config",
+                str(recording / "config.toml"),
+                "--out",
+                str(recording / "plain.csv"),
+            ]
+        )
+        == 0
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["simulate-events", "--duration", "-1", "--out", "x"], "argument --duration: must be > 0"),
+        (["simulate-events", "--scene", "moon", "--out", "x"], "invalid choice: 'moon'"),
+        (["nosuch"], "invalid choice"),
+        (["estimate", "e.npz", "--out", "o.csv"], "the following arguments are required: --config"),
+    ],
+)
+def test_usage_errors_are_one_line_and_exit_2(
+    capsys: pytest.CaptureFixture[str], args: list[str], message: str
+) -> None:
+    with pytest.raises(SystemExit) as caught:
+        main(args)
+    assert caught.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and "Traceback" not in err
+
+
+def test_missing_files_are_one_line_and_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["estimate", str(tmp_path / "e.npz"), "--config", str(tmp_path / "c.toml"), "--out", "o.csv"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == f"cableflight: error: {tmp_path / 'c.toml'}: config file not found"
+
+
+def test_bad_event_file_and_mismatched_sensor(
+    recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0.1 1 2 1\n0.2 1 2 7\n")
+    assert (
+        main(["estimate", str(bad), "--config", str(recording / "config.toml"), "--out", str(tmp_path / "o.csv")]) == 1
+    )
+    assert "bad.txt: line 2: polarity must be 0 or 1, got 7" in capsys.readouterr().err
+    config = tmp_path / "small.toml"
+    config.write_text((recording / "config.toml").read_text().replace("width = 346", "width = 240"))
+    assert (
+        main(["estimate", str(recording / "events.npz"), "--config", str(config), "--out", str(tmp_path / "o.csv")])
+        == 1
+    )
+    assert "recorded by a 346x260 sensor, but the config's [camera] is 240x260" in capsys.readouterr().err
+
+
+def test_bad_attitude_csv_names_the_line(recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    att = tmp_path / "att.csv"
+    att.write_text("t_s,roll_rad,pitch_rad,yaw_rad\n0.0,0,0,0\n0.1,0,zero,0\n")
+    code = main(
+        [
+            "estimate",
+            str(recording / "events.npz"),
+            "--config",
+            str(recording / "config.toml"),
+            "--attitude",
+            str(att),
+            "--out",
+            str(tmp_path / "o.csv"),
+        ]
+    )
+    assert code == 1
+    assert "att.csv: line 3: not a number" in capsys.readouterr().err
