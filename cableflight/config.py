@@ -106,8 +106,10 @@ class EstimatorConfig(_Section):
     edge_margin_px: float = Field(default=3.0, ge=0.0)
     # A cluster whose lower end lies further than this from the predicted lower end is not the cable...
     gate_px: float = Field(default=40.0, gt=0.0)
-    # ...unless the cable has been lost for this many updates: then the largest cluster re-acquires it.
+    # ...unless the cable has been lost for this many updates: then the largest line re-acquires it,
+    # once it has been seen in the same place for confirm_updates updates in a row.
     reacquire_after: int = Field(default=10, ge=1)
+    confirm_updates: int = Field(default=3, ge=1)
     update_period_ms: float = Field(default=5.0, gt=0.0, le=100.0)
     bezier_order: int = Field(default=3, ge=2, le=12)
     bezier_points: int = Field(default=100, ge=4, le=2000)

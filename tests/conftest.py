@@ -15,5 +15,5 @@ def indoor_scene() -> SimulatedScene:
 
 @pytest.fixture(scope="session")
 def outdoor_scene() -> SimulatedScene:
-    """1.2 s of outdoor flight (seed 12) over textured ground."""
-    return simulate(make_scene("outdoor", 12), 1.2, 12)
+    """2 s of outdoor flight (seed 12) over textured ground, about 1.6 million events/s."""
+    return simulate(make_scene("outdoor", 12), 2.0, 12)

@@ -275,6 +275,7 @@ class CableEstimator:
         self._misses = 0
         self._last: tuple[float, float] | None = None
         self._line: CableLine | None = None
+        self._tentative: list[tuple[float, float]] = []
         self.last_measurement: CableMeasurement | None = None
 
     @property
@@ -305,21 +306,22 @@ class CableEstimator:
         return estimate
 
     def _prediction(self) -> tuple[float, float] | None:
-        if self._misses >= self.config.estimator.reacquire_after:
+        if self._last is None or self._misses >= self.config.estimator.reacquire_after:
             return None
         return self._last
 
     def _measure(
         self, cloud: VoxelCloud, labels: npt.NDArray[np.int64], t_now_us: int
     ) -> CableMeasurement | None:
-        found = select_cable(
-            cloud, labels, self.config.estimator, self._attach_h, self._prediction(),
-            self.spec.width, self.spec.height,
-        )
         predicted = self._prediction()
+        found = select_cable(
+            cloud, labels, self.config.estimator, self._attach_h, predicted, self.spec.width, self.spec.height
+        )
         if found is None and self._line is not None and predicted is not None:
             found = track_cable(self.window.all_voxels(), self._line, predicted, self.config.estimator,
                                 self._attach_h)
+        if found is not None and predicted is None and not self._confirmed(found):
+            found = None
         if found is None:
             self._misses += 1
             return None
@@ -333,6 +335,19 @@ class CableEstimator:
             min(t_us, t_now_us), float(u), float(v), int(members.size), line
         )
         return self.last_measurement
+
+    def _confirmed(self, found: CableDetection) -> bool:
+        """Acquiring (no prediction): a line counts as the cable once it has been seen, each time near
+        where it was, for `confirm_updates` updates in a row. Transient lines on the ground do not last."""
+        gate = self.config.estimator.gate_px
+        if self._tentative and _near(found.end, self._tentative[-1], gate):
+            self._tentative.append((float(found.end[0]), float(found.end[1])))
+        else:
+            self._tentative = [(float(found.end[0]), float(found.end[1]))]
+        if len(self._tentative) < self.config.estimator.confirm_updates:
+            return False
+        self._tentative = []
+        return True
 
     def _end_time(
         self, cloud: VoxelCloud, members: npt.NDArray[np.intp], line: CableLine, end: FloatArray
