@@ -17,6 +17,13 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def _estimate(recording: Path, out: Path, *extra: str, events: Path | None = None, config: Path | None = None) -> int:
+    """Run `cableflight estimate` on the recording (or the given events/config) with extra options."""
+    events = events or recording / "events.npz"
+    config = config or recording / "config.toml"
+    return main(["estimate", str(events), "--config", str(config), "--out", str(out), *extra])
+
+
 def test_simulate_events_writes_a_complete_recording(recording: Path) -> None:
     for name in ("events.npz", "truth.csv", "attitude.csv", "config.toml"):
         assert (recording / name).stat().st_size > 0
@@ -27,23 +34,17 @@ def test_simulate_events_writes_a_complete_recording(recording: Path) -> None:
 
 def test_estimate_writes_csv_report_and_plot(recording: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = recording / "est.csv"
-    code = main(
-        [
-            "estimate",
-            str(recording / "events.npz"),
-            "--config",
-            str(recording / "config.toml"),
-            "--attitude",
-            str(recording / "attitude.csv"),
-            "--truth",
-            str(recording / "truth.csv"),
-            "--out",
-            str(out),
-            "--report",
-            str(recording / "r.json"),
-            "--plot",
-            str(recording / "fig.png"),
-        ]
+    code = _estimate(
+        recording,
+        out,
+        "--attitude",
+        str(recording / "attitude.csv"),
+        "--truth",
+        str(recording / "truth.csv"),
+        "--report",
+        str(recording / "r.json"),
+        "--plot",
+        str(recording / "fig.png"),
     )
     assert code == 0
     lines = out.read_text().splitlines()
@@ -58,19 +59,7 @@ def test_estimate_writes_csv_report_and_plot(recording: Path, capsys: pytest.Cap
 
 
 def test_estimate_without_attitude_or_truth(recording: Path) -> None:
-    assert (
-        main(
-            [
-                "estimate",
-                str(recording / "events.npz"),
-                "--config",
-                str(recording / "config.toml"),
-                "--out",
-                str(recording / "plain.csv"),
-            ]
-        )
-        == 0
-    )
+    assert _estimate(recording, recording / "plain.csv") == 0
 
 
 @pytest.mark.parametrize(
@@ -103,33 +92,16 @@ def test_bad_event_file_and_mismatched_sensor(
 ) -> None:
     bad = tmp_path / "bad.txt"
     bad.write_text("0.1 1 2 1\n0.2 1 2 7\n")
-    assert (
-        main(["estimate", str(bad), "--config", str(recording / "config.toml"), "--out", str(tmp_path / "o.csv")]) == 1
-    )
+    assert _estimate(recording, tmp_path / "o.csv", events=bad) == 1
     assert "bad.txt: line 2: polarity must be 0 or 1, got 7" in capsys.readouterr().err
     config = tmp_path / "small.toml"
     config.write_text((recording / "config.toml").read_text().replace("width = 346", "width = 240"))
-    assert (
-        main(["estimate", str(recording / "events.npz"), "--config", str(config), "--out", str(tmp_path / "o.csv")])
-        == 1
-    )
+    assert _estimate(recording, tmp_path / "o.csv", config=config) == 1
     assert "recorded by a 346x260 sensor, but the config's [camera] is 240x260" in capsys.readouterr().err
 
 
 def test_bad_attitude_csv_names_the_line(recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     att = tmp_path / "att.csv"
     att.write_text("t_s,roll_rad,pitch_rad,yaw_rad\n0.0,0,0,0\n0.1,0,zero,0\n")
-    code = main(
-        [
-            "estimate",
-            str(recording / "events.npz"),
-            "--config",
-            str(recording / "config.toml"),
-            "--attitude",
-            str(att),
-            "--out",
-            str(tmp_path / "o.csv"),
-        ]
-    )
-    assert code == 1
+    assert _estimate(recording, tmp_path / "o.csv", "--attitude", str(att)) == 1
     assert "att.csv: line 3: not a number" in capsys.readouterr().err

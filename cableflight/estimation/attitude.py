@@ -14,10 +14,6 @@ __all__ = ["AttitudeTrack"]
 
 FloatArray = npt.NDArray[np.float64]
 
-# Body rate by central difference over +-5 ms: short against vehicle dynamics, long against sample noise.
-_RATE_HALF_SPAN_US = 5000
-
-
 @dataclass(frozen=True, slots=True)
 class AttitudeTrack:
     """Time-ordered samples (t_us, roll, pitch, yaw), B in W as Rz(yaw) Ry(pitch) Rx(roll)."""
@@ -69,14 +65,3 @@ class AttitudeTrack:
             [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
             [-sp, cp * sr, cp * cr],
         ])
-
-    def body_rate(self, t_us: npt.ArrayLike) -> FloatArray:
-        """omega_B (rad/s) from R_WB(t - d)^T R_WB(t + d), the small-angle log of the relative rotation."""
-        t = np.asarray(t_us, dtype=float)
-        R0 = self.rotation(t - _RATE_HALF_SPAN_US)
-        R1 = self.rotation(t + _RATE_HALF_SPAN_US)
-        dR = np.swapaxes(R0, -1, -2) @ R1
-        w = 0.5 * np.stack(
-            [dR[..., 2, 1] - dR[..., 1, 2], dR[..., 0, 2] - dR[..., 2, 0], dR[..., 1, 0] - dR[..., 0, 1]], axis=-1
-        )
-        return w / (2 * _RATE_HALF_SPAN_US * 1e-6)

@@ -24,10 +24,9 @@ FloatArray = npt.NDArray[np.float64]
 
 @dataclass(frozen=True, slots=True)
 class BezierSettings:
-    """Order n, N measurements kept, weight half-life and the image-plane bounds of Eq. 8."""
+    """Order n, weight half-life and the image-plane bounds of Eq. 8."""
 
     order: int
-    points: int
     half_life_s: float
     max_speed_px_s: float
     max_accel_px_s2: float

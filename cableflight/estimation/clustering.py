@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec
 
-__all__ = ["ClusterMetric", "GridClusterer", "cluster_points", "connected_labels", "euclidean_clusters"]
+__all__ = ["ClusterMetric", "GridClusterer", "cluster_points", "connected_labels"]
 
 IntArray = npt.NDArray[np.int64]
 
@@ -120,10 +120,3 @@ class GridClusterer:
         i, k = np.nonzero(neighbour >= 0)
         j = neighbour[i, k]
         return cluster_points(self.metric.points(cloud), i.astype(np.int64), j, self.metric.tolerance_px)
-
-
-def euclidean_clusters(
-    cloud: VoxelCloud, spec: VoxelGridSpec, metric: ClusterMetric
-) -> IntArray:
-    """Labels of the Euclidean clusters of a voxel cloud (one-shot convenience)."""
-    return GridClusterer(spec, metric).labels(cloud)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CableLine", "fit_line", "fit_line_through", "lower_end"]
+__all__ = ["CableLine", "fit_line_through", "lower_end"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -42,17 +42,6 @@ class CableLine:
         """Signed distance of points from the line, in pixels."""
         out: FloatArray = -(u - self.origin[0]) * self.direction[1] + (v - self.origin[1]) * self.direction[0]
         return out
-
-
-def fit_line(u: FloatArray, v: FloatArray, weight: FloatArray | None = None) -> CableLine:
-    """Unconstrained total least squares (principal axis) of weighted points; direction sign arbitrary."""
-    w = np.ones_like(u) if weight is None else weight
-    total = float(w.sum())
-    cu, cv = float(w @ u) / total, float(w @ v) / total
-    du, dv = u - cu, v - cv
-    suu, svv, suv = float(w @ (du * du)), float(w @ (dv * dv)), float(w @ (du * dv))
-    angle = 0.5 * np.arctan2(2.0 * suv, suu - svv)
-    return CableLine(np.array([cu, cv]), np.array([np.cos(angle), np.sin(angle)]))
 
 
 def fit_line_through(attach_h: FloatArray, u: FloatArray, v: FloatArray, weight: FloatArray) -> CableLine:

@@ -264,7 +264,6 @@ class CableEstimator:
         self.bezier = BezierSmoother(
             BezierSettings(
                 order=est.bezier_order,
-                points=est.bezier_points,
                 half_life_s=est.bezier_half_life_ms / 1000.0,
                 max_speed_px_s=est.max_speed_px_s,
                 max_accel_px_s2=est.max_accel_px_s2,

@@ -107,7 +107,6 @@ class VoxelWindow:
         self._chunks: deque[_Chunk] = deque()
         self._pending: list[tuple[_Chunk, int, int, float]] = []
         self._t_now = -(2**62)
-        self.dropped_late = 0
 
     def __len__(self) -> int:
         """Events currently in the window."""
@@ -122,7 +121,6 @@ class VoxelWindow:
         if events.shape[0]:
             t = events["t"]
             first = int(np.searchsorted(t, oldest_kept, side="right"))
-            self.dropped_late += first
             if first < events.shape[0]:
                 self._add(_Chunk.of(events[first:], self.spec))
         self._expire(oldest_kept)

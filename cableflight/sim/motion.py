@@ -14,10 +14,10 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from cableflight.frames import euler_zyx, rotation_zyx
+from cableflight.frames import euler_zyx
 from cableflight.sim.pendulum import GRAVITY_M_S2
 
-__all__ = ["HoverAt", "VehicleMotion", "WanderingFlight", "body_rotation"]
+__all__ = ["HoverAt", "VehicleMotion", "WanderingFlight"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -112,8 +112,3 @@ class WanderingFlight:
         roll, pitch, yaw_out = euler_zyx(np.column_stack([x_B, y_B, z_B]))
         jitter = self.vibration_rad * np.sin(2 * np.pi * self.vibration_hz * t_s)
         return float(roll + jitter[0]), float(pitch + jitter[1]), float(yaw_out)
-
-
-def body_rotation(motion: VehicleMotion, t_s: float) -> FloatArray:
-    """R_WB at t_s."""
-    return rotation_zyx(*motion.attitude(t_s))

@@ -80,13 +80,12 @@ class SceneRenderer:
     """Log-intensity images of the ground plane z = ground_z_m, a spherical load and the cable."""
 
     def __init__(self, camera: CameraModel, ground: GroundTexture, ground_z_m: float,
-                 cable_reflectance: float, load_reflectance: float, illumination: float = 1.0) -> None:
+                 cable_reflectance: float, load_reflectance: float) -> None:
         self.camera = camera
         self.ground = ground
         self.ground_z_m = ground_z_m
         self.cable_reflectance = cable_reflectance
         self.load_reflectance = load_reflectance
-        self.illumination = illumination
         xs, ys = np.meshgrid(np.arange(camera.width, dtype=float), np.arange(camera.height, dtype=float))
         ux, uy = camera.undistort(xs, ys)
         self._rays_C = np.stack(
@@ -110,7 +109,7 @@ class SceneRenderer:
         down = d[:, 2] < -1e-6
         lam = np.where(down, (self.ground_z_m - c[2]) / np.where(down, d[:, 2], -1.0), 0.0)
         gx, gy = c[0] + lam * d[:, 0], c[1] + lam * d[:, 1]
-        img = np.where(down, self.ground.sample(gx, gy), 1.0) * self.illumination
+        img = np.where(down, self.ground.sample(gx, gy), 1.0)
         return img.reshape(self.camera.height, self.camera.width)
 
     def render(self, pose: CameraPose, pivot_W: FloatArray, n_W: FloatArray, length_m: float,
@@ -119,10 +118,10 @@ class SceneRenderer:
         img = self.ground_image(pose)
         if load_radius_m > 0:
             centre_C = pose.to_camera(pivot_W + (length_m + load_radius_m) * n_W)
-            self._draw_disc(img, centre_C, load_radius_m, self.load_reflectance * self.illumination)
+            self._draw_disc(img, centre_C, load_radius_m, self.load_reflectance)
         top_C = pose.to_camera(pivot_W)
         end_C = pose.to_camera(pivot_W + length_m * n_W)
-        self._draw_segment(img, top_C, end_C, diameter_m, self.cable_reflectance * self.illumination)
+        self._draw_segment(img, top_C, end_C, diameter_m, self.cable_reflectance)
         out: FloatArray = np.log(img + _LOG_EPS)
         return out
 

@@ -14,7 +14,7 @@ def _data(n: int = 100, period_us: int = 5000) -> tuple[np.ndarray, np.ndarray, 
 
 
 def _loose(order: int = 3) -> BezierSmoother:
-    return BezierSmoother(BezierSettings(order, 100, 0.25, 1e6, 1e9))
+    return BezierSmoother(BezierSettings(order, 0.25, 1e6, 1e9))
 
 
 def test_bernstein_rows_sum_to_one_and_differences_shape() -> None:
@@ -51,7 +51,7 @@ def test_speed_and_acceleration_bounds_of_eq8_hold() -> None:
     t, uv, now = _data()
     uv = uv.copy()
     uv[-10:, 0] += 60.0  # a jump the bounds must not follow
-    settings = BezierSettings(3, 100, 0.25, max_speed_px_s=50.0, max_accel_px_s2=400.0)
+    settings = BezierSettings(3, 0.25, max_speed_px_s=50.0, max_accel_px_s2=400.0)
     fit = BezierSmoother(settings).fit(t, uv, now)
     span = (now - t[0]) / 1e6
     d1, d2 = difference_matrices(3)

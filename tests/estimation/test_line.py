@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cableflight.estimation.line import fit_line, fit_line_through, lower_end
+from cableflight.estimation.line import fit_line_through, lower_end
 
 
 def _points_on(
@@ -13,13 +13,6 @@ def _points_on(
     d = np.array([np.cos(angle), np.sin(angle)])
     pts = a + s[:, None] * d + noise * rng.normal(size=(s.size, 2))
     return pts[:, 0], pts[:, 1]
-
-
-def test_unconstrained_fit_recovers_direction() -> None:
-    u, v = _points_on(np.array([10.0, 20.0]), 0.3, np.linspace(0, 100, 50))
-    line = fit_line(u, v)
-    assert abs(abs(line.direction @ np.array([np.cos(0.3), np.sin(0.3)])) - 1) < 1e-12
-    np.testing.assert_allclose(line.across(u, v), 0.0, atol=1e-9)
 
 
 @pytest.mark.parametrize("z_sign", [-1.0, 1.0])
