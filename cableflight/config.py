@@ -115,9 +115,11 @@ class EstimatorConfig(_Section):
     bezier_points: int = Field(default=100, ge=4, le=2000)
     # Exponential weights w_i = 2^(-age/half_life): recent measurements count more (paper ref. [29]).
     bezier_half_life_ms: float = Field(default=250.0, gt=0.0)
-    # Eq. 8 bounds in the image plane; a swinging 1.7 m cable seen at 1.6 m moves at a few hundred px/s.
-    max_speed_px_s: float = Field(default=3000.0, gt=0.0)
-    max_accel_px_s2: float = Field(default=60000.0, gt=0.0)
+    # Eq. 8 bounds in the image plane. The fit sees detections re-projected into the current camera
+    # pose, so only the cable's own motion is bounded, not the vehicle's rotation: a 15 deg swing of a
+    # 1.7 m cable seen from 1.6 m peaks near 160 px/s and 310 px/s^2, so these leave a factor 3-5.
+    max_speed_px_s: float = Field(default=500.0, gt=0.0)
+    max_accel_px_s2: float = Field(default=1500.0, gt=0.0)
     # No estimate (NaN) when the newest accepted measurement is older than this.
     max_measurement_age_ms: float = Field(default=250.0, gt=0.0)
 

@@ -68,7 +68,9 @@ class BezierSmoother:
         n = settings.order
         d1, d2 = difference_matrices(n)
         self._rows_v, self._rows_a = d1.shape[0], d2.shape[0]
-        self._A = csc_matrix(kron(np.eye(2), np.vstack([d1, d2])))
+        self._D = np.vstack([d1, d2])
+        self._A = csc_matrix(kron(np.eye(2), self._D))
+        self._warm: FloatArray | None = None
         self._solver: osqp.OSQP | None = None
         self._nvar = 2 * (n + 1)
         self._coeff = comb(n, np.arange(n + 1))
@@ -98,14 +100,37 @@ class BezierSmoother:
             raise ValueError("t_now_us must be later than the oldest measurement")
         B, w, centred, span_s, origin = self.problem(t_us, uv, t_now_us)
         WB = w[:, None] * B
-        k = n + 1
-        P = self._P
-        P[:k, :k] = P[k:, k:] = 2.0 * (B.T @ WB)  # u and v share the Bernstein rows and weights
-        q = (-2.0 * (WB.T @ centred)).T.ravel()
-        x, status = self._solve(P, q, self._bounds(span_s))
-        cp = x.reshape(2, n + 1).T + origin
+        H = B.T @ WB  # u and v share the Bernstein rows and weights
+        rhs = WB.T @ centred
+        bound = self._bounds(span_s)
+        cp_centred = self._unconstrained(H, rhs, bound)
+        status = "solved (bounds inactive)"
+        if cp_centred is None:
+            k = n + 1
+            P = self._P
+            P[:k, :k] = P[k:, k:] = 2.0 * H
+            x, status = self._solve(P, (-2.0 * rhs).T.ravel(), bound)
+            cp_centred = x.reshape(2, k).T
+        cp = cp_centred + origin
         rate = n * (cp[-1] - cp[-2]) / span_s
         return BezierFit(float(cp[-1, 0]), float(cp[-1, 1]), float(rate[0]), float(rate[1]), cp, status)
+
+    def _unconstrained(self, H: FloatArray, rhs: FloatArray, bound: FloatArray) -> FloatArray | None:
+        """The least-squares control points if they already satisfy Eq. 8, else None.
+
+        The QP is convex, so an unconstrained minimiser that is feasible is the constrained optimum too;
+        OSQP is needed only when a bound binds (then it starts from this point). A 4x4 solve costs a
+        fraction of an OSQP call, and with the cable swinging normally no bound binds.
+        """
+        try:
+            cp: FloatArray = np.linalg.solve(H, rhs).astype(np.float64, copy=False)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(cp)):
+            return None
+        self._warm = cp.T.ravel()
+        diffs = np.concatenate([(self._D @ cp[:, 0]), (self._D @ cp[:, 1])])
+        return cp if bool(np.all(np.abs(diffs) <= bound)) else None
 
     def _bounds(self, span_s: float) -> FloatArray:
         s = self.settings
@@ -124,10 +149,12 @@ class BezierSmoother:
             P_sparse.data = Px
             self._solver.setup(
                 P_sparse, q, self._A, -bound, bound,
-                verbose=False, polishing=False, eps_abs=1e-7, eps_rel=1e-7, max_iter=4000,
+                verbose=False, polishing=False, eps_abs=1e-4, eps_rel=1e-5, max_iter=4000,
             )
         else:
             self._solver.update(Px=Px, q=q, l=-bound, u=bound)
+        if self._warm is not None:
+            self._solver.warm_start(x=self._warm)
         result = self._solver.solve(raise_error=False)  # the status is checked here, not raised
         status = str(result.info.status)
         x = np.asarray(result.x, dtype=np.float64)

@@ -76,3 +76,18 @@ def test_too_few_points_is_an_error() -> None:
     t, uv, now = _data(3)
     with pytest.raises(ValueError, match="need more than 3 measurements"):
         _loose().fit(t, uv, now)
+
+
+def test_inactive_bounds_shortcut_equals_the_osqp_solution() -> None:
+    """With no bound binding, the closed-form least squares is returned; OSQP must agree with it."""
+    t, uv, now = _data()
+    smoother = BezierSmoother(BezierSettings(3, 0.25, 500.0, 1500.0))
+    fit = smoother.fit(t, uv, now)
+    assert fit.status == "solved (bounds inactive)"
+    B, w, centred, span, origin = smoother.problem(t, uv, now)
+    H = B.T @ (w[:, None] * B)
+    P = np.kron(np.eye(2), 2.0 * H)
+    q = (-2.0 * ((w[:, None] * B).T @ centred)).T.ravel()
+    x, status = smoother._solve(P, q, smoother._bounds(span))
+    assert status == "solved"
+    np.testing.assert_allclose(x.reshape(2, 4).T + origin, fit.control_points, atol=1e-3)
