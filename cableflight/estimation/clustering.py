@@ -31,12 +31,13 @@ class ClusterMetric:
     time_scale_px_per_ms: float
 
     def points(self, cloud: VoxelCloud) -> npt.NDArray[np.float64]:
-        """Centroids as (N, 3) points of that space."""
-        return np.column_stack([cloud.u, cloud.v, cloud.t_us * (self.time_scale_px_per_ms / 1000.0)])
+        """Centroids as (N, 3) points of that space, column-major so each axis is contiguous."""
+        return np.asfortranarray(np.column_stack([cloud.u, cloud.v, cloud.t_us * (self.time_scale_px_per_ms / 1000.0)]))
 
 
 def connected_labels(n: int, i: IntArray, j: IntArray) -> IntArray:
-    """Connected components of an undirected graph on n nodes with edges (i, j), labelled 0..k-1.
+    """Connected components of an undirected graph on n nodes with edges (i, j); a node's label is the
+    index of its component's root (labels are not consecutive; bincount them for sizes).
 
     Vectorised union-find: hook every edge's larger root onto its smaller one, then halve paths by
     pointer jumping, until no edge joins two roots. A handful of rounds even for a long chain (the
@@ -55,13 +56,15 @@ def connected_labels(n: int, i: IntArray, j: IntArray) -> IntArray:
             if np.array_equal(jumped, parent):
                 break
             parent = jumped
-    _, labels = np.unique(parent, return_inverse=True)
-    return labels.astype(np.int64)
+    return parent
 
 
 def cluster_points(points: npt.NDArray[np.float64], i: IntArray, j: IntArray, tolerance: float) -> IntArray:
     """Connected components of the candidate pairs (i, j) that lie within tolerance; labels per point."""
-    d2 = np.sum((points[i] - points[j]) ** 2, axis=1)
+    d2 = np.zeros(i.shape[0])
+    for axis in range(points.shape[1]):
+        column = points[:, axis]
+        d2 += (column[i] - column[j]) ** 2
     keep = d2 <= tolerance * tolerance
     return connected_labels(points.shape[0], i[keep], j[keep])
 

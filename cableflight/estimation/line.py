@@ -16,6 +16,7 @@ is the supported point nearest a when A is behind the camera, and the farthest f
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +33,7 @@ class CableLine:
 
     origin: FloatArray
     direction: FloatArray
+    rms_px: float = 0.0  # weighted RMS distance of the fitted points from the line
 
     def along(self, u: FloatArray, v: FloatArray) -> FloatArray:
         """Signed coordinate of points along the line from origin (towards the load is positive)."""
@@ -54,20 +56,24 @@ def fit_line_through(attach_h: FloatArray, u: FloatArray, v: FloatArray, weight:
     if abs(attach_h[2]) < 1e-9 * max(1.0, float(np.hypot(attach_h[0], attach_h[1]))):
         d = attach_h[:2] / np.hypot(attach_h[0], attach_h[1])
         centre = np.array([float(weight @ u) / total, float(weight @ v) / total])
+        across = -(u - centre[0]) * d[1] + (v - centre[1]) * d[0]
         # The load lies towards a's direction (the limit of the behind-the-camera case).
-        return CableLine(centre, d)
+        return CableLine(centre, d, math.sqrt(float(weight @ (across * across)) / total))
     a = attach_h[:2] / attach_h[2]
     du, dv = u - a[0], v - a[1]
     suu, svv, suv = float(weight @ (du * du)), float(weight @ (dv * dv)), float(weight @ (du * dv))
-    angle = 0.5 * np.arctan2(2.0 * suv, suu - svv)
-    d = np.array([np.cos(angle), np.sin(angle)])
+    angle = 0.5 * math.atan2(2.0 * suv, suu - svv)
+    d = np.array([math.cos(angle), math.sin(angle)])
+    # The smaller eigenvalue of the second-moment matrix is the weighted sum of squared distances.
+    smallest = 0.5 * (suu + svv) - math.hypot(0.5 * (suu - svv), suv)
+    rms = math.sqrt(max(smallest, 0.0) / total)
     # Orient d from a towards the points; then towards the load means back towards a when A is behind.
     mean_along = float(weight @ (du * d[0] + dv * d[1])) / total
     if mean_along < 0:
         d = -d
     if attach_h[2] < 0:
         d = -d
-    return CableLine(a, d)
+    return CableLine(a, d, rms)
 
 
 def lower_end(line: CableLine, u: FloatArray, v: FloatArray, start: float, max_gap_px: float) -> float:

@@ -109,19 +109,20 @@ class CableDetection:
 def _detect_from_seed(
     cloud: VoxelCloud,
     labels: npt.NDArray[np.int64],
+    sizes: npt.NDArray[np.int64],
     seed: npt.NDArray[np.intp],
     settings: EstimatorConfig,
     attach_h: FloatArray,
 ) -> CableDetection | None:
     """Line through a from the seed cluster, support from clusters lying along it, then the lower end."""
     line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
-    if np.sqrt(np.mean(line.across(cloud.u[seed], cloud.v[seed]) ** 2)) > settings.line_support_px:
+    if line.rms_px > settings.line_support_px:
         return None  # not a line through the attachment point: something on the ground
-    near = _along_line(cloud, labels, line, settings.line_support_px)
+    near = _along_line(cloud, labels, sizes, line, settings.line_support_px)
     if near.size < settings.min_cluster_size:
         return None
     line = fit_line_through(attach_h, cloud.u[near], cloud.v[near], cloud.count[near])
-    near = _along_line(cloud, labels, line, settings.line_support_px)
+    near = _along_line(cloud, labels, sizes, line, settings.line_support_px)
     if near.size < settings.min_cluster_size:
         return None
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
@@ -132,7 +133,11 @@ def _detect_from_seed(
 
 
 def _along_line(
-    cloud: VoxelCloud, labels: npt.NDArray[np.int64], line: CableLine, band_px: float
+    cloud: VoxelCloud,
+    labels: npt.NDArray[np.int64],
+    size: npt.NDArray[np.int64],
+    line: CableLine,
+    band_px: float,
 ) -> npt.NDArray[np.intp]:
     """Centroids in the band around the line whose cluster lies mostly in it: pieces of the cable.
 
@@ -140,7 +145,6 @@ def _along_line(
     outdoors the ground leaves isolated mixed voxels everywhere, some of them on the line's extension.
     """
     in_band = np.abs(line.across(cloud.u, cloud.v)) <= band_px
-    size = np.bincount(labels)
     inside = np.bincount(labels[in_band], minlength=size.size)
     aligned = (size >= 2) & (2 * inside >= size)
     return np.flatnonzero(in_band & aligned[labels])
@@ -221,7 +225,9 @@ def select_cable(
     for label in order:
         if sizes[label] < settings.min_cluster_size:
             break
-        found = _detect_from_seed(cloud, labels, by_label[starts[label] : starts[label + 1]], settings, attach_h)
+        found = _detect_from_seed(
+            cloud, labels, sizes, by_label[starts[label] : starts[label + 1]], settings, attach_h
+        )
         if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
             continue
         if largest is None:

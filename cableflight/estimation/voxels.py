@@ -24,7 +24,6 @@ __all__ = ["VoxelCloud", "VoxelGridSpec", "VoxelWindow", "voxelize"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-_ON_SCALE = float(2**26)
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,7 +121,7 @@ class VoxelWindow:
             t = events["t"]
             first = int(np.searchsorted(t, oldest_kept, side="right"))
             if first < events.shape[0]:
-                self._add(_Chunk.of(events[first:], self.spec))
+                self._add(_Chunk(events[first:], self.spec))
         self._expire(oldest_kept)
 
     def _add(self, chunk: _Chunk) -> None:
@@ -144,29 +143,24 @@ class VoxelWindow:
         self._accumulate()
 
     def _accumulate(self) -> None:
-        """Apply every pending addition and removal in one bincount per quantity."""
+        """Apply every pending addition and removal: one unbuffered add per quantity (np.add.at is the
+        fastest scatter-add here: no full-grid temporary, unlike bincount)."""
         if not self._pending:
             return
         parts = self._pending
         self._pending = []
         cell = np.concatenate([c.cell[lo:hi] for c, lo, hi, _ in parts])
         sign = np.concatenate([np.full(hi - lo, s) for _, lo, hi, s in parts])
-        n = self._count.shape[0]
 
-        def total(column: str) -> FloatArray:
-            w = np.concatenate([getattr(c, column)[lo:hi] for c, lo, hi, _ in parts]) * sign
-            out: FloatArray = np.bincount(cell, weights=w, minlength=n).astype(np.float64, copy=False)
-            return out
+        def signed(column: str) -> FloatArray:
+            w: FloatArray = np.concatenate([getattr(c, column)[lo:hi] for c, lo, hi, _ in parts]) * sign
+            return w
 
-        # Count and ON count in one pass: each event weighs 1 + ON * 2^26, exact in float64 and
-        # decodable as long as no voxel holds 2^26 events.
-        packed = total("unit_on")
-        on = np.rint(packed / _ON_SCALE)  # |count change| per update is far below 2^25
-        self._on += on
-        self._count += packed - on * _ON_SCALE
-        self._sum_x += total("x")
-        self._sum_y += total("y")
-        self._sum_dt += total("dt")
+        np.add.at(self._count, cell, sign)
+        np.add.at(self._on, cell, signed("p"))
+        np.add.at(self._sum_x, cell, signed("x"))
+        np.add.at(self._sum_y, cell, signed("y"))
+        np.add.at(self._sum_dt, cell, signed("dt"))
 
     def mixed_voxels(self) -> VoxelCloud:
         """Centroids of the voxels holding both polarities (mean polarity strictly inside (0, 1))."""
@@ -199,28 +193,25 @@ class VoxelWindow:
 class _Chunk:
     """Events of one advance() with their voxel cell, kept until every one of them has left the window."""
 
-    __slots__ = ("bin", "cell", "dt", "p", "start", "t", "unit_on", "x", "y")
+    __slots__ = ("bin", "cell", "dt", "p", "start", "t", "x", "y")
 
-    def __init__(self, t: IntArray, x: FloatArray, y: FloatArray, p: FloatArray, spec: VoxelGridSpec) -> None:
+    def __init__(self, events: EventArray, spec: VoxelGridSpec) -> None:
+        # Structured fields are strided views: copy each column once into a contiguous array.
+        t = events["t"].astype(np.int64)
         self.t = t
-        self.x, self.y, self.p = x, y, p
-        self.unit_on = 1.0 + p * _ON_SCALE
-        bins = t // spec.voxel_us
-        # t is sorted and the window spans fewer bins than there are slots, so a range is exact.
-        self.bin = np.arange(bins[0], bins[-1] + 1) if bins.size else bins
-        self.dt = (t - bins * spec.voxel_us).astype(np.float64)
-        gu = x.astype(np.int64) // spec.voxel_u
-        gv = y.astype(np.int64) // spec.voxel_v
-        self.cell = ((bins % spec.slots) * spec.grid_u + gu) * spec.grid_v + gv
+        self.x = events["x"].astype(np.float64)
+        self.y = events["y"].astype(np.float64)
+        self.p = events["p"].astype(np.float64)
+        # t is sorted, so the few time bins a chunk spans are found by bisection instead of dividing
+        # every timestamp; the window spans fewer bins than there are slots, so a range is exact.
+        first, last = int(t[0]) // spec.voxel_us, int(t[-1]) // spec.voxel_us
+        self.bin = np.arange(first, last + 1, dtype=np.int64)
+        starts = self.bin * spec.voxel_us
+        bounds = np.searchsorted(t, starts[1:], side="left")
+        per_bin = np.diff(np.concatenate([[0], bounds, [t.shape[0]]]))
+        self.dt = (t - np.repeat(starts, per_bin)).astype(np.float64)
+        slot_base = (self.bin % spec.slots) * (spec.grid_u * spec.grid_v)
+        gu = events["x"] // spec.voxel_u
+        gv = events["y"] // spec.voxel_v
+        self.cell = np.repeat(slot_base, per_bin) + gu.astype(np.int64) * spec.grid_v + gv
         self.start = 0
-
-    @classmethod
-    def of(cls, events: EventArray, spec: VoxelGridSpec) -> _Chunk:
-        """Copy the columns once into contiguous arrays (structured fields are strided views)."""
-        return cls(
-            events["t"].astype(np.int64),
-            events["x"].astype(np.float64),
-            events["y"].astype(np.float64),
-            events["p"].astype(np.float64),
-            spec,
-        )
