@@ -79,26 +79,33 @@ class BezierSmoother:
         self._P = np.zeros((self._nvar, self._nvar))
 
     def problem(
-        self, t_us: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int
+        self, t_us: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int, quality: FloatArray | None = None
     ) -> tuple[FloatArray, FloatArray, FloatArray, float, FloatArray]:
         """Bernstein rows B, weights w, measurements (N, 2) centred on the origin, span in s, the origin."""
         t = t_us.astype(np.float64)
         span_us = float(t_now_us - t[0])
         tau = (t - t[0]) / span_us
         w = np.exp2(-(t_now_us - t) / 1e6 / self.settings.half_life_s)
+        if quality is not None:
+            w = w * quality
         origin = uv[-1].copy()  # centring keeps OSQP's tolerances meaningful in pixels
         p = self._powers
         B = self._coeff * tau[:, None] ** p * (1.0 - tau[:, None]) ** (self.settings.order - p)
         return B, w, uv - origin, span_us / 1e6, origin
 
-    def fit(self, t_us: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int) -> BezierFit:
-        """Solve Eq. 7 subject to Eq. 8 over measurements (t_us, uv) and evaluate the curve at t_now_us."""
+    def fit(
+        self, t_us: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int, quality: FloatArray | None = None
+    ) -> BezierFit:
+        """Solve Eq. 7 subject to Eq. 8 over measurements (t_us, uv) and evaluate the curve at t_now_us.
+
+        Eq. 7's weights favour recent measurements; `quality` (0..1 per measurement) scales them further.
+        """
         n = self.settings.order
         if t_us.shape[0] <= n:
             raise ValueError(f"need more than {n} measurements, have {t_us.shape[0]}")
         if t_now_us <= int(t_us[0]):
             raise ValueError("t_now_us must be later than the oldest measurement")
-        B, w, centred, span_s, origin = self.problem(t_us, uv, t_now_us)
+        B, w, centred, span_s, origin = self.problem(t_us, uv, t_now_us, quality)
         WB = w[:, None] * B
         H = B.T @ WB  # u and v share the Bernstein rows and weights
         rhs = WB.T @ centred

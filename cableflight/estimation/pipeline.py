@@ -13,30 +13,31 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from cableflight.config import Config, EstimatorConfig
+from cableflight.config import Config
 from cableflight.estimation.bezier import BezierSettings, BezierSmoother
 from cableflight.estimation.camera import CableGeometry
 from cableflight.estimation.clustering import ClusterMetric, GridClusterer
+from cableflight.estimation.detection import CableDetection, near_prediction, select_cable, track_cable
 from cableflight.estimation.history import DetectionHistory
-from cableflight.estimation.line import CableLine, fit_line_through, lower_end
+from cableflight.estimation.line import CableLine
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec, VoxelWindow
 from cableflight.events.types import EventArray
 from cableflight.frames import cable_state
 
 __all__ = [
     "AttitudeSource",
-    "CableDetection",
     "CableEstimate",
     "CableEstimator",
     "CableMeasurement",
     "StageTimer",
     "grid_spec",
-    "select_cable",
 ]
 
 FloatArray = npt.NDArray[np.float64]
-# A line this many times larger than the gated one (or than every other cluster) re-acquires the cable.
-DOMINANT_RATIO = 3
+# A detection supported by fewer centroids than this counts less in the Bezier fit, in proportion: small
+# clusters are where the cable is seen only in part (a turning point, busy ground behind it).
+QUALITY_FULL_SIZE = 40.0
+# A detection's time is that of the centroids within this many voxels of its end.
 END_TIME_REACH = 1.0
 
 
@@ -94,159 +95,6 @@ def grid_spec(config: Config) -> VoxelGridSpec:
         voxel_us=round(est.voxel_ms * 1000),
         window_us=round(est.window_ms * 1000),
     )
-
-
-@dataclass(frozen=True, slots=True)
-class CableDetection:
-    """The cable found in one window: its supporting centroids, its line and its lower end (pixels)."""
-
-    cloud: VoxelCloud  # the centroids `members` indexes
-    members: npt.NDArray[np.intp]
-    line: CableLine
-    end: FloatArray
-
-
-def _detect_from_seed(
-    cloud: VoxelCloud,
-    labels: npt.NDArray[np.int64],
-    sizes: npt.NDArray[np.int64],
-    seed: npt.NDArray[np.intp],
-    settings: EstimatorConfig,
-    attach_h: FloatArray,
-) -> CableDetection | None:
-    """Line through a from the seed cluster, support from clusters lying along it, then the lower end."""
-    line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
-    if line.rms_px > settings.line_support_px:
-        return None  # not a line through the attachment point: something on the ground
-    near = _along_line(cloud, labels, sizes, line, settings.line_support_px)
-    if near.size < settings.min_cluster_size:
-        return None
-    line = fit_line_through(attach_h, cloud.u[near], cloud.v[near], cloud.count[near])
-    near = _along_line(cloud, labels, sizes, line, settings.line_support_px)
-    if near.size < settings.min_cluster_size:
-        return None
-    seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
-    s_end = lower_end(line, cloud.u[near], cloud.v[near], seed_end, settings.line_max_gap_px)
-    members = near[line.along(cloud.u[near], cloud.v[near]) <= s_end + 1e-9]
-    end = line.origin + s_end * line.direction
-    return CableDetection(cloud, members, line, end)
-
-
-def _along_line(
-    cloud: VoxelCloud,
-    labels: npt.NDArray[np.int64],
-    size: npt.NDArray[np.int64],
-    line: CableLine,
-    band_px: float,
-) -> npt.NDArray[np.intp]:
-    """Centroids in the band around the line whose cluster lies mostly in it: pieces of the cable.
-
-    A lone centroid or a cluster that only crosses the band (texture on the ground) does not count;
-    outdoors the ground leaves isolated mixed voxels everywhere, some of them on the line's extension.
-    """
-    in_band = np.abs(line.across(cloud.u, cloud.v)) <= band_px
-    inside = np.bincount(labels[in_band], minlength=size.size)
-    aligned = (size >= 2) & (2 * inside >= size)
-    return np.flatnonzero(in_band & aligned[labels])
-
-
-def track_cable(
-    cloud: VoxelCloud,
-    previous: CableLine,
-    predicted_uv: tuple[float, float],
-    settings: EstimatorConfig,
-    attach_h: FloatArray,
-) -> CableDetection | None:
-    """Fallback when no mixed-polarity cluster is found: follow the cable in all voxels near its last line.
-
-    At the turning points of a swing the cable nearly stops and its leading (OFF) and trailing (ON)
-    edges no longer share voxels, so the polarity filter leaves almost nothing; the cable's events are
-    still there. Inside a band around the last line, voxels with at least two events are taken as the
-    cable, but only if the band stands out from its surroundings (a parallel band beside it holds few
-    voxels), so a busy textured ground never passes for the cable.
-    """
-    band = settings.line_support_px
-    busy = cloud.count >= 2
-    across = previous.across(cloud.u, cloud.v)
-    inside = busy & (np.abs(across) <= band)
-    beside = busy & (np.abs(np.abs(across) - 4 * band) <= band)
-    if int(inside.sum()) < settings.min_cluster_size or 2 * int(beside.sum()) > int(inside.sum()):
-        return None
-    idx = np.flatnonzero(inside)
-    line = fit_line_through(attach_h, cloud.u[idx], cloud.v[idx], cloud.count[idx])
-    u, v = cloud.u[idx], cloud.v[idx]
-    if not (np.hypot(u - predicted_uv[0], v - predicted_uv[1]) <= settings.gate_px).any():
-        return None
-    # Without the polarity filter the load's own silhouette is in the band too, so the end along the line
-    # is not measured here: the line is, and the end is the prediction moved onto it.
-    p = np.asarray(predicted_uv)
-    s_end = float(line.along(p[:1], p[1:])[0])
-    members = idx[line.along(u, v) <= s_end]
-    if members.size < settings.min_cluster_size:
-        return None
-    return CableDetection(cloud, members, line, line.origin + s_end * line.direction)
-
-
-def _near(end: FloatArray, predicted_uv: tuple[float, float] | None, gate_px: float) -> bool:
-    """The end lies within the gate of the prediction (always, without a prediction)."""
-    if predicted_uv is None:
-        return True
-    return bool(np.hypot(end[0] - predicted_uv[0], end[1] - predicted_uv[1]) <= gate_px)
-
-
-def _inside(end: FloatArray, width: int, height: int, margin: float) -> bool:
-    """The load end lies in the frame, clear of the border (else the cable leaves the view there)."""
-    return bool(margin <= end[0] <= width - 1 - margin and margin <= end[1] <= height - 1 - margin)
-
-
-def select_cable(
-    cloud: VoxelCloud,
-    labels: npt.NDArray[np.int64],
-    settings: EstimatorConfig,
-    attach_h: FloatArray,
-    predicted_uv: tuple[float, float] | None,
-    width: int,
-    height: int,
-) -> CableDetection | None:
-    """The cable: grown from the largest cluster that lies on a line through the attachment point and
-    whose lower end lies within the gate of the prediction.
-
-    Without a prediction (start, or the cable lost for long), the gate is open. This is the paper's
-    "checks between consecutive clusters": a similar-looking object on the ground may be larger for a
-    moment, but it is not where the cable was a few milliseconds ago.
-    """
-    if labels.size == 0:
-        return None
-    sizes = np.bincount(labels)
-    order = np.argsort(-sizes, kind="stable")
-    by_label = np.argsort(labels, kind="stable")
-    starts = np.concatenate([[0], np.cumsum(sizes)])
-    largest: CableDetection | None = None
-    for label in order:
-        if sizes[label] < settings.min_cluster_size:
-            break
-        found = _detect_from_seed(
-            cloud, labels, sizes, by_label[starts[label] : starts[label + 1]], settings, attach_h
-        )
-        if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
-            continue
-        if largest is None:
-            largest = found
-        if _near(found.end, predicted_uv, settings.gate_px):
-            # A far larger line elsewhere means the prediction itself went astray: take that one.
-            return largest if largest.members.size > DOMINANT_RATIO * found.members.size else found
-    if largest is not None and _dominant(largest, labels, settings):
-        return largest
-    return None
-
-
-def _dominant(found: CableDetection, labels: npt.NDArray[np.int64], settings: EstimatorConfig) -> bool:
-    """The detection is large and far larger than any cluster outside it: nothing else looks like the cable."""
-    if found.members.size < 2 * settings.min_cluster_size:
-        return False
-    sizes = np.bincount(labels)
-    others = np.delete(sizes, np.unique(labels[found.members]))
-    return bool(others.size == 0 or found.members.size > DOMINANT_RATIO * int(others.max()))
 
 
 class CableEstimator:
@@ -345,7 +193,7 @@ class CableEstimator:
         """Acquiring (no prediction): a line counts as the cable once it has been seen, each time near
         where it was, for `confirm_updates` updates in a row. Transient lines on the ground do not last."""
         gate = self.config.estimator.gate_px
-        if self._tentative and _near(found.end, self._tentative[-1], gate):
+        if self._tentative and near_prediction(found.end, self._tentative[-1], gate):
             self._tentative.append((float(found.end[0]), float(found.end[1])))
         else:
             self._tentative = [(float(found.end[0]), float(found.end[1]))]
@@ -364,7 +212,8 @@ class CableEstimator:
         near = members[line.along(cloud.u[members], cloud.v[members]) >= s_end - reach]
         if near.size == 0:
             near = members
-        return round(float(np.average(cloud.t_us[near], weights=cloud.count[near])))
+        w = cloud.count[near]
+        return round(float(cloud.t_us[near] @ w) / float(w.sum()))
 
     def _remember(self, m: CableMeasurement, attitude: AttitudeSource) -> None:
         """Store the detection as a direction in W (Eq. 10-11 through the attitude when it was seen)."""
@@ -374,7 +223,8 @@ class CableEstimator:
         n_B, _ = self.geometry.cable_in_body_at(m.u, m.v, 0.0, 0.0)
         if not np.all(np.isfinite(n_B)):
             return
-        self.history.append(m.t_us, attitude.rotation(m.t_us) @ n_B)
+        quality = min(1.0, m.cluster_size / QUALITY_FULL_SIZE)
+        self.history.append(m.t_us, attitude.rotation(m.t_us) @ n_B, quality)
 
     def _pixels_now(self, R_WB_now: FloatArray) -> FloatArray:
         """Where the stored directions would appear to the camera posed as it is now, shape (N, 2)."""
@@ -402,7 +252,7 @@ class CableEstimator:
             return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
         R_WB = attitude.rotation(t_now_us)
         uv = self._pixels_now(R_WB)
-        fit = self.bezier.fit(self.history.times_us(), uv, t_now_us)
+        fit = self.bezier.fit(self.history.times_us(), uv, t_now_us, self.history.qualities())
         _lap(timer, "bezier")
         if np.isfinite(fit.u) and np.isfinite(fit.v):
             du, dv = self.geometry.camera.distort_pixel(fit.u, fit.v)

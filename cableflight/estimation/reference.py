@@ -93,10 +93,17 @@ class KDTreeClusterer:
 class ColdBezier(BezierSmoother):
     """The Bezier QP set up anew for every fit: no state carried from the previous window."""
 
-    def fit(self, t_us: npt.NDArray[np.int64], uv: npt.NDArray[np.float64], t_now_us: int) -> BezierFit:
+    def fit(
+        self,
+        t_us: npt.NDArray[np.int64],
+        uv: npt.NDArray[np.float64],
+        t_now_us: int,
+        quality: npt.NDArray[np.float64] | None = None,
+    ) -> BezierFit:
         """As BezierSmoother.fit, from a fresh OSQP problem."""
         self._solver = None
-        return super().fit(t_us, uv, t_now_us)
+        self._warm = None
+        return super().fit(t_us, uv, t_now_us, quality)
 
 
 def reference_estimator(config: Config) -> CableEstimator:

@@ -68,10 +68,10 @@ class WanderingFlight:
 
     @classmethod
     def random(cls, rng: np.random.Generator, height_m: float, speed_m_s: float) -> WanderingFlight:
-        """Manoeuvres of about speed_m_s with periods of 5-12 s (tilts below about 10 deg, as a
-        transport flight keeps them, so the load stays in the camera's view)."""
+        """Manoeuvres of about speed_m_s with periods of 8-16 s, away from the pendulum's own (4 s for
+        3.8 m), tilting less than about 10 deg as a transport flight does, so the load stays in view."""
         k = 3
-        omega = rng.uniform(2 * np.pi / 12.0, 2 * np.pi / 5.0, size=k)
+        omega = rng.uniform(2 * np.pi / 16.0, 2 * np.pi / 8.0, size=k)
         amp = rng.normal(0.0, 1.0, size=(k, 3)) * (speed_m_s / omega[:, None]) / np.sqrt(k)
         amp[:, 2] *= 0.15  # multirotors hold height far better than they hold position
         return cls(

@@ -105,15 +105,17 @@ def _outdoor(rng: np.random.Generator) -> SceneSpec:
     return SceneSpec(
         name="outdoor",
         config=config,
-        motion=WanderingFlight.random(rng, height_m=8.0, speed_m_s=1.5),
-        ground=GroundTexture(rng, 2048, 0.006, beta=2.2, mean=0.3, log_contrast=2.5),
+        motion=WanderingFlight.random(rng, height_m=8.0, speed_m_s=1.2),
+        ground=GroundTexture(rng, 2048, 0.006, beta=2.2, mean=0.3, log_contrast=3.2),
         ground_z_m=0.0,
         initial=_initial_state(rng, 8.0),
         # A sensitive threshold and the FPGA's background-activity filter on (little noise left).
-        dvs=DvsParameters(threshold=0.17, noise_rate_hz=0.1),
+        dvs=DvsParameters(threshold=0.15, noise_rate_hz=0.1),
         cable_reflectance=0.05,
         load_reflectance=0.08,
         load_radius_m=0.08,
+        # Air drag on a 0.5 kg bag at these speeds; without it the wandering flight pumps swings of 30+ deg.
+        damping_per_s=0.2,
     )
 
 

@@ -91,3 +91,15 @@ def test_inactive_bounds_shortcut_equals_the_osqp_solution() -> None:
     x, status = smoother._solve(P, q, smoother._bounds(span))
     assert status == "solved"
     np.testing.assert_allclose(x.reshape(2, 4).T + origin, fit.control_points, atol=1e-3)
+
+
+def test_a_low_quality_detection_counts_less() -> None:
+    t, uv, now = _data()
+    bad = uv.copy()
+    bad[-5] += 30.0  # one detection 30 px off
+    quality = np.ones(t.shape[0])
+    clean = _loose().fit(t, uv, now)
+    trusted = _loose().fit(t, bad, now, quality)
+    quality[-5] = 0.05
+    doubted = _loose().fit(t, bad, now, quality)
+    assert abs(doubted.u - clean.u) < 0.2 * abs(trusted.u - clean.u)

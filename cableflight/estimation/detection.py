@@ -1,0 +1,177 @@
+"""Section IV-B, the decision: which cluster is the cable, where its lower end is, and when it is lost.
+
+A cluster is the cable when it lies on a line through the projected attachment point (line.py) and its
+lower end is within the gate of where the cable was predicted; a line far larger than anything else may
+re-acquire it elsewhere. At the swing's turning points, when the polarity filter leaves too little,
+track_cable follows the cable through all voxels near its last line. Pure functions of the voxel cloud.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from cableflight.config import EstimatorConfig
+from cableflight.estimation.line import CableLine, fit_line_through, lower_end
+from cableflight.estimation.voxels import VoxelCloud
+
+__all__ = ["CableDetection", "near_prediction", "select_cable", "track_cable"]
+
+FloatArray = npt.NDArray[np.float64]
+# A line this many times larger than every other cluster may re-acquire the cable away from its prediction.
+DOMINANT_RATIO = 3
+
+
+@dataclass(frozen=True, slots=True)
+class CableDetection:
+    """The cable found in one window: its supporting centroids, its line and its lower end (pixels)."""
+
+    cloud: VoxelCloud  # the centroids `members` indexes
+    members: npt.NDArray[np.intp]
+    line: CableLine
+    end: FloatArray
+
+
+def _detect_from_seed(
+    cloud: VoxelCloud,
+    labels: npt.NDArray[np.int64],
+    sizes: npt.NDArray[np.int64],
+    seed: npt.NDArray[np.intp],
+    settings: EstimatorConfig,
+    attach_h: FloatArray,
+) -> CableDetection | None:
+    """Line through a from the seed cluster, support from clusters lying along it, then the lower end."""
+    line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
+    if line.rms_px > settings.line_support_px:
+        return None  # not a line through the attachment point: something on the ground
+    near = _along_line(cloud, labels, sizes, line, settings.line_support_px)
+    if near.size < settings.min_cluster_size:
+        return None
+    line = fit_line_through(attach_h, cloud.u[near], cloud.v[near], cloud.count[near])
+    near = _along_line(cloud, labels, sizes, line, settings.line_support_px)
+    if near.size < settings.min_cluster_size:
+        return None
+    seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
+    s_end = lower_end(line, cloud.u[near], cloud.v[near], seed_end, settings.line_max_gap_px)
+    members = near[line.along(cloud.u[near], cloud.v[near]) <= s_end + 1e-9]
+    end = line.origin + s_end * line.direction
+    return CableDetection(cloud, members, line, end)
+
+
+def _along_line(
+    cloud: VoxelCloud,
+    labels: npt.NDArray[np.int64],
+    size: npt.NDArray[np.int64],
+    line: CableLine,
+    band_px: float,
+) -> npt.NDArray[np.intp]:
+    """Centroids in the band around the line whose cluster lies mostly in it: pieces of the cable.
+
+    A lone centroid or a cluster that only crosses the band (texture on the ground) does not count;
+    outdoors the ground leaves isolated mixed voxels everywhere, some of them on the line's extension.
+    """
+    in_band = np.abs(line.across(cloud.u, cloud.v)) <= band_px
+    inside = np.bincount(labels[in_band], minlength=size.size)
+    aligned = (size >= 2) & (2 * inside >= size)
+    return np.flatnonzero(in_band & aligned[labels])
+
+
+def track_cable(
+    cloud: VoxelCloud,
+    previous: CableLine,
+    predicted_uv: tuple[float, float],
+    settings: EstimatorConfig,
+    attach_h: FloatArray,
+) -> CableDetection | None:
+    """Fallback when no mixed-polarity cluster is found: follow the cable in all voxels near its last line.
+
+    At the turning points of a swing the cable nearly stops and its leading (OFF) and trailing (ON)
+    edges no longer share voxels, so the polarity filter leaves almost nothing; the cable's events are
+    still there. Inside a band around the last line, voxels with at least two events are taken as the
+    cable, but only if the band stands out from its surroundings (a parallel band beside it holds few
+    voxels), so a busy textured ground never passes for the cable.
+    """
+    band = settings.line_support_px
+    busy = cloud.count >= 2
+    across = previous.across(cloud.u, cloud.v)
+    inside = busy & (np.abs(across) <= band)
+    beside = busy & (np.abs(np.abs(across) - 4 * band) <= band)
+    if int(inside.sum()) < settings.min_cluster_size or 2 * int(beside.sum()) > int(inside.sum()):
+        return None
+    idx = np.flatnonzero(inside)
+    line = fit_line_through(attach_h, cloud.u[idx], cloud.v[idx], cloud.count[idx])
+    u, v = cloud.u[idx], cloud.v[idx]
+    if not (np.hypot(u - predicted_uv[0], v - predicted_uv[1]) <= settings.gate_px).any():
+        return None
+    # Without the polarity filter the load's own silhouette is in the band too, so the end along the line
+    # is not measured here: the line is, and the end is the prediction moved onto it.
+    p = np.asarray(predicted_uv)
+    s_end = float(line.along(p[:1], p[1:])[0])
+    members = idx[line.along(u, v) <= s_end]
+    if members.size < settings.min_cluster_size:
+        return None
+    return CableDetection(cloud, members, line, line.origin + s_end * line.direction)
+
+
+def near_prediction(end: FloatArray, predicted_uv: tuple[float, float] | None, gate_px: float) -> bool:
+    """The end lies within the gate of the prediction (always, without a prediction)."""
+    if predicted_uv is None:
+        return True
+    return bool(np.hypot(end[0] - predicted_uv[0], end[1] - predicted_uv[1]) <= gate_px)
+
+
+def _inside(end: FloatArray, width: int, height: int, margin: float) -> bool:
+    """The load end lies in the frame, clear of the border (else the cable leaves the view there)."""
+    return bool(margin <= end[0] <= width - 1 - margin and margin <= end[1] <= height - 1 - margin)
+
+
+def select_cable(
+    cloud: VoxelCloud,
+    labels: npt.NDArray[np.int64],
+    settings: EstimatorConfig,
+    attach_h: FloatArray,
+    predicted_uv: tuple[float, float] | None,
+    width: int,
+    height: int,
+) -> CableDetection | None:
+    """The cable: grown from the largest cluster that lies on a line through the attachment point and
+    whose lower end lies within the gate of the prediction.
+
+    Without a prediction (start, or the cable lost for long), the gate is open. This is the paper's
+    "checks between consecutive clusters": a similar-looking object on the ground may be larger for a
+    moment, but it is not where the cable was a few milliseconds ago.
+    """
+    if labels.size == 0:
+        return None
+    sizes = np.bincount(labels)
+    order = np.argsort(-sizes, kind="stable")
+    by_label = np.argsort(labels, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    largest: CableDetection | None = None
+    for label in order:
+        if sizes[label] < settings.min_cluster_size:
+            break
+        found = _detect_from_seed(
+            cloud, labels, sizes, by_label[starts[label] : starts[label + 1]], settings, attach_h
+        )
+        if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
+            continue
+        if largest is None:
+            largest = found
+        if near_prediction(found.end, predicted_uv, settings.gate_px):
+            # A far larger line elsewhere means the prediction itself went astray: take that one.
+            return largest if largest.members.size > DOMINANT_RATIO * found.members.size else found
+    if largest is not None and _dominant(largest, labels, settings):
+        return largest
+    return None
+
+
+def _dominant(found: CableDetection, labels: npt.NDArray[np.int64], settings: EstimatorConfig) -> bool:
+    """The detection is large and far larger than any cluster outside it: nothing else looks like the cable."""
+    if found.members.size < 2 * settings.min_cluster_size:
+        return False
+    sizes = np.bincount(labels)
+    others = np.delete(sizes, np.unique(labels[found.members]))
+    return bool(others.size == 0 or found.members.size > DOMINANT_RATIO * int(others.max()))
