@@ -56,6 +56,8 @@ def _detect_from_seed(
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
     s_end = lower_end(line, cloud.u[near], cloud.v[near], seed_end, settings.line_max_gap_px)
     members = near[line.along(cloud.u[near], cloud.v[near]) <= s_end + 1e-9]
+    if members.size < settings.min_cluster_size:
+        return None  # the refitted line's support lies beyond a gap from the seed: not one cable
     end = line.origin + s_end * line.direction
     return CableDetection(cloud, members, line, end)
 

@@ -213,7 +213,8 @@ class CableEstimator:
         if near.size == 0:
             near = members
         w = cloud.count[near]
-        return round(float(cloud.t_us[near] @ w) / float(w.sum()))
+        total = float(w.sum())
+        return round(float(cloud.t_us[near] @ w) / total) if total > 0 else round(float(cloud.t_us.max()))
 
     def _remember(self, m: CableMeasurement, attitude: AttitudeSource) -> None:
         """Store the detection as a direction in W (Eq. 10-11 through the attitude when it was seen)."""

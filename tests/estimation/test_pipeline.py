@@ -76,3 +76,23 @@ def test_no_events_gives_invalid_estimates_not_errors(indoor_scene: SimulatedSce
     for k in range(1, 20):
         est = estimator.update(empty, k * 5000, AttitudeTrack.level())
         assert not est.detected and not est.valid and np.isnan(est.phi_L)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_event_storms_never_break_the_estimator(indoor_scene: SimulatedScene, seed: int) -> None:
+    """Noise, random lines and bursts: every update returns an estimate (valid or not), nothing raises."""
+    rng = np.random.default_rng(seed)
+    n = 60_000
+    t = np.sort(rng.integers(0, 600_000, n))
+    x, y = rng.integers(0, 346, n), rng.integers(0, 260, n)
+    # Random line segments through the image, the kind of thing the detector looks for.
+    line = rng.random(n) < 0.5
+    s = rng.random(n)
+    x0, x1 = rng.integers(0, 346, 2)
+    x[line] = (x0 + s[line] * (x1 - x0)).astype(int)
+    y[line] = (259 * s[line]).astype(int)
+    events = make_events(t, x, y, rng.integers(0, 2, n))
+    estimator = CableEstimator(indoor_scene.config)
+    for t_now, batch in iter_updates(events, estimator.update_period_us):
+        est = estimator.update(batch, t_now, AttitudeTrack.level())
+        assert est.valid == bool(np.isfinite(est.phi_L))
