@@ -30,6 +30,7 @@ class BezierSettings:
     half_life_s: float
     max_speed_px_s: float
     max_accel_px_s2: float
+    huber_px: float = 0.0  # 0: plain least squares, as Eq. 7
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,6 +107,7 @@ class BezierSmoother:
         if t_now_us <= int(t_us[0]):
             raise ValueError("t_now_us must be later than the oldest measurement")
         B, w, centred, span_s, origin = self.problem(t_us, uv, t_now_us, quality)
+        w = self._robust_weights(B, w, centred)
         WB = w[:, None] * B
         H = B.T @ WB  # u and v share the Bernstein rows and weights
         rhs = WB.T @ centred
@@ -121,6 +123,26 @@ class BezierSmoother:
         cp = cp_centred + origin
         rate = n * (cp[-1] - cp[-2]) / span_s
         return BezierFit(float(cp[-1, 0]), float(cp[-1, 1]), float(rate[0]), float(rate[1]), cp, status)
+
+    def _robust_weights(self, B: FloatArray, w: FloatArray, centred: FloatArray) -> FloatArray:
+        """Eq. 7's weights times Huber weights from a first least-squares fit (IRLS).
+
+        A detection pulled along the line by texture on the ground sits tens of pixels off the curve;
+        Huber weights keep its pull to that of a detection huber_px away, while ordinary scatter of a
+        few pixels keeps full weight.
+        """
+        c = self.settings.huber_px
+        if c <= 0:
+            return w
+        for _ in range(2):
+            WB = w[:, None] * B
+            try:
+                cp = np.linalg.solve(B.T @ WB, WB.T @ centred)
+            except np.linalg.LinAlgError:
+                return w
+            r = np.hypot(*(B @ cp - centred).T)
+            w = w * np.where(r > c, c / np.maximum(r, 1e-12), 1.0)
+        return w
 
     def _unconstrained(self, H: FloatArray, rhs: FloatArray, bound: FloatArray) -> FloatArray | None:
         """The least-squares control points if they already satisfy Eq. 8, else None.

@@ -121,6 +121,7 @@ class CableEstimator:
                 half_life_s=est.bezier_half_life_ms / 1000.0,
                 max_speed_px_s=est.max_speed_px_s,
                 max_accel_px_s2=est.max_accel_px_s2,
+                huber_px=est.bezier_huber_px,
             )
         )
         self._attach_h = self.geometry.attach_pixel_homogeneous()

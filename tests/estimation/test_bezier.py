@@ -103,3 +103,16 @@ def test_a_low_quality_detection_counts_less() -> None:
     quality[-5] = 0.05
     doubted = _loose().fit(t, bad, now, quality)
     assert abs(doubted.u - clean.u) < 0.2 * abs(trusted.u - clean.u)
+
+
+def test_huber_weights_cap_an_outliers_pull() -> None:
+    t, uv, now = _data()
+    bad = uv.copy()
+    bad[-8:-4, 1] -= 40.0  # a short excursion along the line, as a ground texture visitor makes
+    clean = _loose().fit(t, uv, now)
+    plain = _loose().fit(t, bad, now)
+    robust = BezierSmoother(BezierSettings(3, 0.25, 1e6, 1e9, huber_px=6.0)).fit(t, bad, now)
+    assert abs(robust.v - clean.v) < 0.3 * abs(plain.v - clean.v)
+    # On clean data the robust fit is the plain one.
+    same = BezierSmoother(BezierSettings(3, 0.25, 1e6, 1e9, huber_px=6.0)).fit(t, uv, now)
+    assert same.v == pytest.approx(clean.v, abs=1e-6)

@@ -35,15 +35,14 @@ def test_indoor_accuracy_and_detection(indoor_scene: SimulatedScene) -> None:
 
 
 def test_outdoor_accuracy_and_detection(outdoor_scene: SimulatedScene) -> None:
-    """Busy ground at over 1.5 Mev/s. Measured here: 2.8 / 2.4 deg, 98 % detected; the issue's target
-    (2.0 deg) is not reached yet, so this guards what is reached rather than the target."""
+    """Busy ground at over 1.5 Mev/s, the vehicle manoeuvring and vibrating (measured: 1.5 / 1.2 deg, 98 %)."""
     table = _estimate(outdoor_scene)
     score = accuracy(table, _truth(outdoor_scene))
     print(score)
     assert outdoor_scene.stats["events_per_s"] >= 1.5e6
     assert score.detection_rate >= 0.97
-    assert score.rmse_phi_L_deg <= 3.5
-    assert score.rmse_theta_L_deg <= 3.5
+    assert score.rmse_phi_L_deg <= 2.0
+    assert score.rmse_theta_L_deg <= 2.0
 
 
 def test_without_attitude_the_outdoor_estimate_is_worse(outdoor_scene: SimulatedScene) -> None:
