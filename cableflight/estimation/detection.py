@@ -111,10 +111,8 @@ def track_cable(
     # is not measured here: the line is, and the end is the prediction moved onto it.
     p = np.asarray(predicted_uv)
     s_end = float(line.along(p[:1], p[1:])[0])
-    members = idx[line.along(u, v) <= s_end]
-    if members.size < settings.min_cluster_size:
-        return None
-    return CableDetection(cloud, members, line, line.origin + s_end * line.direction)
+    # Every voxel in the band supports the line (the load's own voxels beyond the end included).
+    return CableDetection(cloud, idx, line, line.origin + s_end * line.direction)
 
 
 def near_prediction(end: FloatArray, predicted_uv: tuple[float, float] | None, gate_px: float) -> bool:
