@@ -80,9 +80,11 @@ class CableConfig(_Section):
     # Attachment point in B; the paper attaches at the CoM, i.e. the origin of B.
     attach_B: Vector3 = (0.0, 0.0, 0.0)
     diameter_m: float = Field(default=0.006, gt=0.0, le=0.1)
-    # Where the camera sees the lower end, beyond the cable's end: the tip of a load's silhouette is thin
-    # enough to pass the polarity filter, so the detected end lies on average about the load's radius
-    # further out. Calibrate from a hover recording; 0 for a load no wider than the cable.
+    # How far beyond the cable's end the estimator finds it: with voxels fine along the cable (Table II's
+    # 3 px outdoors) the thin tip of the load's silhouette passes the polarity filter, so the end is seen
+    # at the far edge of a load of about this radius. The estimator steps back by its image radius and
+    # takes the load's centre at length_m + end_offset_m. Calibrate against a recording with known cable
+    # angles; 0 when the end is seen where the cable meets the load.
     end_offset_m: float = Field(default=0.0, ge=0.0, le=1.0)
     load_mass_kg: float = Field(default=0.5, gt=0.0)
 

@@ -183,12 +183,25 @@ class CableEstimator:
         self._line = line
         self._misses = 0
         self._last = (float(end[0]), float(end[1]))  # until the Bezier gives a smoother prediction
-        u, v = self.geometry.camera.undistort(end[0], end[1])
+        u, v = self._load_centre(end, line)
         t_us = self._end_time(found.cloud, members, line, end)
         self.last_measurement = CableMeasurement(
             min(t_us, t_now_us), float(u), float(v), int(members.size), line
         )
         return self.last_measurement
+
+    def _load_centre(self, end: FloatArray, line: CableLine) -> tuple[float, float]:
+        """The seen end, undistorted, stepped back along the line by the load's image radius: where the
+        centre of a load of radius end_offset_m projects (it lies at length + offset from the pivot)."""
+        u, v = self.geometry.camera.undistort(end[0], end[1])
+        radius = self.config.cable.end_offset_m
+        if radius <= 0.0:
+            return float(u), float(v)
+        z, _, _ = self.geometry.depth(u, v)
+        if not np.isfinite(z) or z <= 0:
+            return float(u), float(v)
+        step = self.geometry.camera.fx * radius / float(z)
+        return float(u - step * line.direction[0]), float(v - step * line.direction[1])
 
     def _confirmed(self, found: CableDetection) -> bool:
         """Acquiring (no prediction): a line counts as the cable once it has been seen, each time near
