@@ -261,7 +261,9 @@ class CableEstimator:
         cluster = measurement.cluster_size if measurement else 0
         detected = measurement is not None
         newest = self.history.newest_us
-        ready = len(self.history) > self.config.estimator.bezier_order
+        times = self.history.times_us()
+        settled_us = self.config.estimator.min_history_ms * 1000
+        ready = len(self.history) > self.config.estimator.bezier_order and times[-1] - times[0] >= settled_us
         if not ready or newest is None or t_now_us - newest > max_age_us:
             nan = float("nan")
             return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
