@@ -128,6 +128,16 @@ class CableGeometry:
         n_B_dot = (x_C_dot @ self.R_BC.T) / self.length_m
         return n_B, n_B_dot
 
+    def depth_at(self, u: float, v: float) -> float:
+        """h(u, v) for one pixel in scalar arithmetic (NaN where the ray misses the sphere)."""
+        cam = self.camera
+        rx, ry = (u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy
+        R, p = self.R_BC, self.p_B
+        b = float((R[:, 0] * rx + R[:, 1] * ry + R[:, 2]) @ p)
+        a = rx * rx + ry * ry + 1.0
+        disc = b * b - a * (float(p @ p) - self.length_m**2)
+        return (-b + math.sqrt(disc)) / a if disc >= 0.0 else math.nan
+
     def cable_in_body_at(self, u: float, v: float, u_dot: float, v_dot: float) -> tuple[FloatArray, FloatArray]:
         """cable_in_body for one pixel, in scalar arithmetic (the per-update path; numpy's per-call
         overhead dominates for a single point). Same equations, checked against it in the tests."""

@@ -146,16 +146,10 @@ def select_cable(
     if labels.size == 0:
         return None
     sizes = np.bincount(labels)
-    order = np.argsort(-sizes, kind="stable")
-    by_label = np.argsort(labels, kind="stable")
-    starts = np.concatenate([[0], np.cumsum(sizes)])
+    big = np.flatnonzero(sizes >= settings.min_cluster_size)
     largest: CableDetection | None = None
-    for label in order:
-        if sizes[label] < settings.min_cluster_size:
-            break
-        found = _detect_from_seed(
-            cloud, labels, sizes, by_label[starts[label] : starts[label + 1]], settings, attach_h
-        )
+    for label in big[np.argsort(-sizes[big], kind="stable")]:
+        found = _detect_from_seed(cloud, labels, sizes, np.flatnonzero(labels == label), settings, attach_h)
         if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
             continue
         if largest is None:

@@ -197,10 +197,10 @@ class CableEstimator:
         radius = self.config.cable.end_offset_m
         if radius <= 0.0:
             return float(u), float(v)
-        z, _, _ = self.geometry.depth(u, v)
-        if not np.isfinite(z) or z <= 0:
+        z = self.geometry.depth_at(float(u), float(v))
+        if not math.isfinite(z) or z <= 0:
             return float(u), float(v)
-        step = self.geometry.camera.fx * radius / float(z)
+        step = self.geometry.camera.fx * radius / z
         return float(u - step * line.direction[0]), float(v - step * line.direction[1])
 
     def _confirmed(self, found: CableDetection) -> bool:

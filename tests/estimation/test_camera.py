@@ -74,3 +74,8 @@ def test_distortion_round_trip() -> None:
     np.testing.assert_allclose(uu, u, atol=1e-6)
     np.testing.assert_allclose(vv, v, atol=1e-6)
     assert np.abs(du - u).max() > 1.0  # the lens really distorts
+
+
+def test_scalar_depth_equals_vector_depth() -> None:
+    for u, v in [(173.0, 150.0), (20.0, 240.0), (330.0, 15.0)]:
+        assert GEOMETRY.depth_at(u, v) == pytest.approx(float(GEOMETRY.depth(u, v)[0]), rel=1e-12)
