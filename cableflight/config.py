@@ -80,11 +80,8 @@ class CableConfig(_Section):
     # Attachment point in B; the paper attaches at the CoM, i.e. the origin of B.
     attach_B: Vector3 = (0.0, 0.0, 0.0)
     diameter_m: float = Field(default=0.006, gt=0.0, le=0.1)
-    # How far beyond the cable's end the estimator finds it: with voxels fine along the cable (Table II's
-    # 3 px outdoors) the thin tip of the load's silhouette passes the polarity filter, so the end is seen
-    # at the far edge of a load of about this radius. The estimator steps back by its image radius and
-    # takes the load's centre at length_m + end_offset_m. Calibrate against a recording with known cable
-    # angles; 0 when the end is seen where the cable meets the load.
+    # The seen end lies this far beyond the cable's end along it (the load's top is hidden under its
+    # outline); h(u, v) puts it at length_m + end_offset_m. Calibrate against known angles.
     end_offset_m: float = Field(default=0.0, ge=0.0, le=1.0)
     load_mass_kg: float = Field(default=0.5, gt=0.0)
 
@@ -100,6 +97,10 @@ class EstimatorConfig(_Section):
     cluster_tolerance_px: float = Field(default=8.0, gt=0.0, le=64.0)
     time_scale_px_per_ms: float = Field(default=1.0, gt=0.0)
     min_cluster_size: int = Field(default=4, ge=2)
+    # With voxels fine along the cable (Table II's 3 px outdoors) the thin far tip of the load's outline
+    # passes the polarity filter: the end found is then stepped back by the image radius of a load of
+    # this radius. 0 when the end is seen where the cable meets the load (coarser voxels).
+    load_tip_radius_m: float = Field(default=0.0, ge=0.0, le=1.0)
     # Centroids this close to the cable's line support it, whichever cluster they fell in; a gap longer
     # than line_max_gap_px along the line ends the cable (noise beyond the load is not the cable).
     line_support_px: float = Field(default=4.0, gt=0.0)

@@ -191,10 +191,10 @@ class CableEstimator:
         return self.last_measurement
 
     def _load_centre(self, end: FloatArray, line: CableLine) -> tuple[float, float]:
-        """The seen end, undistorted, stepped back along the line by the load's image radius: where the
-        centre of a load of radius end_offset_m projects (it lies at length + offset from the pivot)."""
+        """The seen end, undistorted, stepped back along the line by the image radius of the load whose
+        outline's far tip the detector reached (load_tip_radius_m)."""
         u, v = self.geometry.camera.undistort(end[0], end[1])
-        radius = self.config.cable.end_offset_m
+        radius = self.config.estimator.load_tip_radius_m
         if radius <= 0.0:
             return float(u), float(v)
         z = self.geometry.depth_at(float(u), float(v))

@@ -74,7 +74,7 @@ def _indoor(rng: np.random.Generator) -> SceneSpec:
     config = Config(
         camera=CameraConfig(),
         mount=MountConfig(),
-        cable=CableConfig(length_m=1.7, diameter_m=0.008, end_offset_m=0.0),
+        cable=CableConfig(length_m=1.7, diameter_m=0.008, end_offset_m=0.04),
         # Table II's indoor voxels but 5 ms bins, not 10: the end along the cable is sharper in time,
         # which halved the theta_L error in simulation (0.8-0.96 deg against 0.9-1.06 on seeds 1-3).
         estimator=EstimatorConfig(
@@ -100,7 +100,7 @@ def _outdoor(rng: np.random.Generator) -> SceneSpec:
         camera=CameraConfig(),
         mount=MountConfig(),
         cable=CableConfig(length_m=3.8, diameter_m=0.012, end_offset_m=0.08),
-        estimator=EstimatorConfig(),  # Table II, outdoor column, is the default
+        estimator=EstimatorConfig(load_tip_radius_m=0.08),  # Table II's outdoor voxels are the default
     )
     return SceneSpec(
         name="outdoor",
