@@ -20,7 +20,7 @@ from cableflight.estimation.bezier import BezierFit, BezierSmoother
 from cableflight.estimation.clustering import ClusterMetric
 from cableflight.estimation.pipeline import CableEstimator
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec, voxelize
-from cableflight.events.types import EventArray
+from cableflight.events.types import EVENT_DTYPE, EventArray
 
 __all__ = ["ColdBezier", "KDTreeClusterer", "RebuildWindow", "reference_estimator"]
 
@@ -48,7 +48,7 @@ class RebuildWindow:
 
     def events(self) -> EventArray:
         """The events in the window."""
-        return np.concatenate(list(self._chunks)) if self._chunks else np.empty(0, dtype=np.dtype("V13"))
+        return np.concatenate(list(self._chunks)) if self._chunks else np.empty(0, dtype=EVENT_DTYPE)
 
     def all_voxels(self) -> VoxelCloud:
         """Every occupied voxel, from scratch."""

@@ -10,16 +10,13 @@ warm-up included), and appends the table to docs/accuracy.md with the machine an
 from __future__ import annotations
 
 import argparse
-import datetime
-import sys
-from pathlib import Path
+
+from record import append_section
 
 from cableflight.estimation.attitude import AttitudeTrack
 from cableflight.estimation.offline import estimate_recording
 from cableflight.estimation.report import TRUTH_HEADER, Accuracy, accuracy, format_accuracy
 from cableflight.sim.scenes import make_scene, simulate
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def main() -> int:
@@ -42,11 +39,8 @@ def main() -> int:
     text = format_accuracy(rows)
     print(text)
     if not args.no_append:
-        stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
-        command = "python tools/bench/accuracy.py " + " ".join(sys.argv[1:])
-        with (ROOT / "docs" / "accuracy.md").open("a", encoding="utf-8") as fh:
-            fh.write(f"\n## {stamp}\n\nCommand: `{command.strip()}`; {args.duration} s per scene, warm-up "
-                     f"included.\nEvent rates: {'; '.join(rates)}.\n\n```\n{text}\n```\n")
+        preamble = f"{args.duration} s per scene, warm-up included. Event rates: {'; '.join(rates)}."
+        append_section("accuracy.md", "Accuracy", preamble, f"```\n{text}\n```\n")
     return 0
 
 

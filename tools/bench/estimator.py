@@ -19,13 +19,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import datetime  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from record import append_section  # noqa: E402
 
 from cableflight.estimation.attitude import AttitudeTrack  # noqa: E402
 from cableflight.estimation.offline import StageClock, iter_updates  # noqa: E402
@@ -33,8 +31,6 @@ from cableflight.estimation.pipeline import CableEstimator  # noqa: E402
 from cableflight.estimation.reference import reference_estimator  # noqa: E402
 from cableflight.events.types import EventArray  # noqa: E402
 from cableflight.sim.scenes import SimulatedScene, make_scene, simulate  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _speed_up(scene: SimulatedScene, factor: int) -> tuple[EventArray, AttitudeTrack]:
@@ -68,18 +64,6 @@ def _run(events: EventArray, track: AttitudeTrack, config: object) -> dict[str, 
             "sustained_ev_s": events.shape[0] / (total.sum() / 1e6),
         }
     return out
-
-
-def _machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {sys.version.split()[0]}, numpy {np.__version__}"
 
 
 def _table(results: dict[str, dict[str, dict[str, float]]]) -> str:
@@ -118,12 +102,8 @@ def main() -> int:
     table = _table(results)
     print(table)
     if not args.no_append:
-        stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
-        command = "python tools/bench/estimator.py " + " ".join(sys.argv[1:])
-        with (ROOT / "docs" / "benchmarks.md").open("a", encoding="utf-8") as fh:
-            fh.write(f"\n## Estimator, {stamp}\n\nMachine: {_machine()}. Command: `{command.strip()}`.\n"
-                     f"One thread; updates every 5 ms; fast and reference interleaved update by update.\n\n")
-            fh.write(table)
+        append_section("benchmarks.md", "Estimator",
+                       "One thread; updates every 5 ms; fast and reference interleaved update by update.", table)
     return 0
 
 
