@@ -83,7 +83,13 @@ class _NeighbourOffsets:
         )
         offs = np.column_stack([du.ravel(), dv.ravel(), dt.ravel()])
         lin = (offs[:, 2] * (2 * rv + 1) + offs[:, 1]) * (2 * ru + 1) + offs[:, 0]
-        self.offsets = offs[lin > 0]  # one of each +-pair, never the cell itself
+        # The closest two centroids k cells apart can be: pixel means lie within [0, size - 1] of their
+        # cell's corner, times within the bin. Offsets that cannot reach within tol are never looked at.
+        k = np.abs(offs)
+        gap_px = np.where(k[:, :2] > 0, (k[:, :2] - 1) * np.array([spec.voxel_u, spec.voxel_v]) + 1, 0)
+        gap_t = np.maximum(k[:, 2] - 1, 0) * t_size
+        reachable = gap_px[:, 0] ** 2 + gap_px[:, 1] ** 2 + gap_t**2 <= tol * tol
+        self.offsets = offs[(lin > 0) & reachable]  # one of each +-pair, never the cell itself
 
 
 class GridClusterer:
