@@ -104,7 +104,7 @@ class VoxelWindow:
         self._sum_dt = np.zeros(n)  # t minus the start of its time bin, so sums stay small and exact
         self._slot_bin = np.full(spec.slots, -1, dtype=np.int64)
         self._chunks: deque[_Chunk] = deque()
-        self._pending: list[tuple[_Chunk, int, int, float]] = []
+        self._pending: list[tuple[_Chunk, int, int, float]] = []  # (chunk, lo, hi, +1 add / -1 remove)
         self._t_now = -(2**62)
 
     def __len__(self) -> int:
@@ -143,24 +143,20 @@ class VoxelWindow:
         self._accumulate()
 
     def _accumulate(self) -> None:
-        """Apply every pending addition and removal: one unbuffered add per quantity (np.add.at is the
-        fastest scatter-add here: no full-grid temporary, unlike bincount)."""
+        """Apply every pending addition and removal, part by part, with unbuffered scatter-adds: no
+        full-grid temporary (bincount makes one) and no signed copies of the parts (measured fastest)."""
         if not self._pending:
             return
         parts = self._pending
         self._pending = []
-        cell = np.concatenate([c.cell[lo:hi] for c, lo, hi, _ in parts])
-        sign = np.concatenate([np.full(hi - lo, s) for _, lo, hi, s in parts])
-
-        def signed(column: str) -> FloatArray:
-            w: FloatArray = np.concatenate([getattr(c, column)[lo:hi] for c, lo, hi, _ in parts]) * sign
-            return w
-
-        np.add.at(self._count, cell, sign)
-        np.add.at(self._on, cell, signed("p"))
-        np.add.at(self._sum_x, cell, signed("x"))
-        np.add.at(self._sum_y, cell, signed("y"))
-        np.add.at(self._sum_dt, cell, signed("dt"))
+        for chunk, lo, hi, sign in parts:
+            scatter = np.add.at if sign > 0 else np.subtract.at
+            cell = chunk.cell[lo:hi]
+            scatter(self._count, cell, 1.0)
+            scatter(self._on, cell, chunk.p[lo:hi])
+            scatter(self._sum_x, cell, chunk.x[lo:hi])
+            scatter(self._sum_y, cell, chunk.y[lo:hi])
+            scatter(self._sum_dt, cell, chunk.dt[lo:hi])
 
     def mixed_voxels(self) -> VoxelCloud:
         """Centroids of the voxels holding both polarities (mean polarity strictly inside (0, 1))."""
