@@ -20,6 +20,8 @@ from scipy.special import comb
 __all__ = ["BezierFit", "BezierSettings", "BezierSmoother", "bernstein_matrix", "difference_matrices"]
 
 FloatArray = npt.NDArray[np.float64]
+# Two reweighting passes: one leaves a stray detection half its pull (outdoor theta_L 1.8 -> 2.8 deg).
+IRLS_PASSES = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,7 +136,7 @@ class BezierSmoother:
         c = self.settings.huber_px
         if c <= 0:
             return w
-        for _ in range(2):
+        for _ in range(IRLS_PASSES):
             WB = w[:, None] * B
             try:
                 cp = np.linalg.solve(B.T @ WB, WB.T @ centred)
