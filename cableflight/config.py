@@ -121,7 +121,7 @@ class EstimatorConfig(_Section):
     # Residual beyond which a detection's pull on the curve is capped (Huber weights, two IRLS passes):
     # texture on the ground that lines up with the cable drags its end tens of pixels for a moment.
     # 0 for Eq. 7 as the paper states it.
-    bezier_huber_px: float = Field(default=6.0, ge=0.0)
+    bezier_huber_px: float = Field(default=4.0, ge=0.0)
     # Eq. 8 bounds in the image plane. The fit sees detections re-projected into the current camera
     # pose, so only the cable's own motion is bounded, not the vehicle's rotation: a 15 deg swing of a
     # 1.7 m cable seen from 1.6 m peaks near 160 px/s and 310 px/s^2, so these leave a factor 3-5.
