@@ -260,16 +260,20 @@ class CableEstimator:
         max_age_us = self.config.estimator.max_measurement_age_ms * 1000
         cluster = measurement.cluster_size if measurement else 0
         detected = measurement is not None
-        newest = self.history.newest_us
         times = self.history.times_us()
         settled_us = self.config.estimator.min_history_ms * 1000
-        ready = len(self.history) > self.config.estimator.bezier_order and times[-1] - times[0] >= settled_us
-        if not ready or newest is None or t_now_us - newest > max_age_us:
+        # Enough detections, spanning long enough, the newest fresh enough (short-circuits when empty).
+        ready = (
+            times.shape[0] > self.config.estimator.bezier_order
+            and times[-1] - times[0] >= settled_us
+            and t_now_us - times[-1] <= max_age_us
+        )
+        if not ready:
             nan = float("nan")
             return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
         R_WB = attitude.rotation(t_now_us)
         uv = self._pixels_now(R_WB)
-        fit = self.bezier.fit(self.history.times_us(), uv, t_now_us, self.history.qualities())
+        fit = self.bezier.fit(times, uv, t_now_us, self.history.qualities())
         _lap(timer, "bezier")
         if np.isfinite(fit.u) and np.isfinite(fit.v):
             du, dv = self.geometry.camera.distort_pixel(fit.u, fit.v)
