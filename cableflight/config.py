@@ -127,8 +127,9 @@ class EstimatorConfig(_Section):
     # 1.7 m cable seen from 1.6 m peaks near 160 px/s and 310 px/s^2, so these leave a factor 3-5.
     max_speed_px_s: float = Field(default=500.0, gt=0.0)
     max_accel_px_s2: float = Field(default=1500.0, gt=0.0)
-    # No estimate (NaN) until the detections span this long: a curve through the first few is a guess.
-    min_history_ms: float = Field(default=100.0, ge=0.0)
+    # No estimate (NaN) until the detections span this long (40 % of the 0.5 s the Bezier sees): a curve
+    # through the first few is a guess (4.6 deg RMSE over the first 80 ms in the indoor scene).
+    min_history_ms: float = Field(default=200.0, ge=0.0)
     # No estimate (NaN) when the newest accepted measurement is older than this.
     max_measurement_age_ms: float = Field(default=250.0, gt=0.0)
 
