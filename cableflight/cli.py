@@ -88,6 +88,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CableflightError as exc:
         print(f"cableflight: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
+    except OSError as exc:
+        # An output that cannot be written (missing folder, permissions, full disk): name it, no traceback.
+        where = exc.filename if exc.filename is not None else "output"
+        print(f"cableflight: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_ERROR
     except KeyboardInterrupt:
         print("cableflight: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

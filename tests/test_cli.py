@@ -105,3 +105,15 @@ def test_bad_attitude_csv_names_the_line(recording: Path, tmp_path: Path, capsys
     att.write_text("t_s,roll_rad,pitch_rad,yaw_rad\n0.0,0,0,0\n0.1,0,zero,0\n")
     assert _estimate(recording, tmp_path / "o.csv", "--attitude", str(att)) == 1
     assert "att.csv: line 3: not a number" in capsys.readouterr().err
+
+
+def test_unwritable_output_is_one_line(recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    missing = tmp_path / "no" / "such" / "dir" / "est.csv"
+    assert _estimate(recording, missing) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == f"cableflight: error: {missing}: No such file or directory"
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["simulate-events", "--duration", "0.05", "--out", str(blocker / "sub")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("cableflight: error: ") and "Traceback" not in err and "\n" not in err
