@@ -95,3 +95,17 @@ def test_random_event_storms_never_break_the_estimator(indoor_scene: SimulatedSc
     for t_now, batch in iter_updates(events, estimator.update_period_us):
         est = estimator.update(batch, t_now, AttitudeTrack.level())
         assert est.valid == bool(np.isfinite(est.phi_L))
+
+
+def test_unix_epoch_timestamps_give_the_same_estimates(indoor_scene: SimulatedScene) -> None:
+    """DV recordings stamp events in microseconds since 1970 (about 1.7e15): no precision may be lost."""
+    events = indoor_scene.events[:300_000]
+    shifted = events.copy()
+    shifted["t"] += 1_700_000_000_000_000  # a multiple of the update period, so the grids line up
+    a = estimate_recording(events, indoor_scene.config)
+    b = estimate_recording(shifted, indoor_scene.config)
+    np.testing.assert_array_equal(a.detected, b.detected)
+    both = a.valid & b.valid
+    assert both.sum() > 100
+    np.testing.assert_allclose(a.phi_L[both], b.phi_L[both], atol=1e-5)
+    np.testing.assert_allclose(a.theta_L[both], b.theta_L[both], atol=1e-5)
