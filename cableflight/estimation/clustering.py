@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec
 
-__all__ = ["ClusterMetric", "GridClusterer", "cluster_points", "connected_labels"]
+__all__ = ["ClusterMetric", "GridClusterer", "connected_labels"]
 
 IntArray = npt.NDArray[np.int64]
 
@@ -53,20 +53,10 @@ def connected_labels(n: int, i: IntArray, j: IntArray) -> IntArray:
         np.minimum.at(parent, np.maximum(ri, rj), np.minimum(ri, rj))
         while True:
             jumped = parent[parent]
-            if np.array_equal(jumped, parent):
+            if (jumped == parent).all():
                 break
             parent = jumped
     return parent
-
-
-def cluster_points(points: npt.NDArray[np.float64], i: IntArray, j: IntArray, tolerance: float) -> IntArray:
-    """Connected components of the candidate pairs (i, j) that lie within tolerance; labels per point."""
-    d2 = np.zeros(i.shape[0])
-    for axis in range(points.shape[1]):
-        column = points[:, axis]
-        d2 += (column[i] - column[j]) ** 2
-    keep = d2 <= tolerance * tolerance
-    return connected_labels(points.shape[0], i[keep], j[keep])
 
 
 class _NeighbourOffsets:
@@ -124,8 +114,11 @@ class GridClusterer:
         lin = (bt * nv + (cloud.cell_v + rv)) * nu + (cloud.cell_u + ru)
         lookup = self._lookup
         lookup[lin] = np.arange(n)
-        neighbour = lookup[lin[:, None] + self._offset_lin[None, :]]
+        neighbour = lookup[lin[:, None] + self._offset_lin[None, :]].ravel()
         lookup[lin] = -1  # leave the grid empty for the next call: cheaper than refilling it
-        i, k = np.nonzero(neighbour >= 0)
-        j = neighbour[i, k]
-        return cluster_points(self.metric.points(cloud), i.astype(np.int64), j, self.metric.tolerance_px)
+        pair = np.flatnonzero(neighbour >= 0)
+        i, j = pair // self._offset_lin.shape[0], neighbour[pair]
+        t_px = cloud.t_us * (self.metric.time_scale_px_per_ms / 1000.0)
+        d2 = (cloud.u[i] - cloud.u[j]) ** 2 + (cloud.v[i] - cloud.v[j]) ** 2 + (t_px[i] - t_px[j]) ** 2
+        keep = d2 <= self.metric.tolerance_px**2
+        return connected_labels(n, i[keep], j[keep])
