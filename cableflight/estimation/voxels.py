@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,7 +105,6 @@ class VoxelWindow:
         self._sum_dt = np.zeros(n)  # t minus the start of its time bin, so sums stay small and exact
         self._slot_bin = np.full(spec.slots, -1, dtype=np.int64)
         self._chunks: deque[_Chunk] = deque()
-        self._pending: list[tuple[_Chunk, int, int, float]] = []  # (chunk, lo, hi, +1 add / -1 remove)
         self._t_now = -(2**62)
 
     def __len__(self) -> int:
@@ -128,35 +128,31 @@ class VoxelWindow:
         self._chunks.append(chunk)
         bins = chunk.bin
         self._slot_bin[bins % self.spec.slots] = bins
-        self._pending.append((chunk, 0, len(chunk.t), 1.0))
+        self._scatter(chunk, 0, len(chunk.t), np.add.at)
 
     def _expire(self, oldest_kept: int) -> None:
         while self._chunks:
             chunk = self._chunks[0]
             end = int(np.searchsorted(chunk.t, oldest_kept, side="right"))
             if end > chunk.start:
-                self._pending.append((chunk, chunk.start, end, -1.0))
+                self._scatter(chunk, chunk.start, end, np.subtract.at)
                 chunk.start = end
             if chunk.start < len(chunk.t):
                 break
             self._chunks.popleft()
-        self._accumulate()
 
-    def _accumulate(self) -> None:
-        """Apply every pending addition and removal, part by part, with unbuffered scatter-adds: no
-        full-grid temporary (bincount makes one) and no signed copies of the parts (measured fastest)."""
-        if not self._pending:
-            return
-        parts = self._pending
-        self._pending = []
-        for chunk, lo, hi, sign in parts:
-            scatter = np.add.at if sign > 0 else np.subtract.at
-            cell = chunk.cell[lo:hi]
-            scatter(self._count, cell, 1.0)
-            scatter(self._on, cell, chunk.p[lo:hi])
-            scatter(self._sum_x, cell, chunk.x[lo:hi])
-            scatter(self._sum_y, cell, chunk.y[lo:hi])
-            scatter(self._sum_dt, cell, chunk.dt[lo:hi])
+    def _scatter(self, chunk: _Chunk, lo: int, hi: int, scatter: Callable[..., None]) -> None:
+        """Add (np.add.at) or remove (np.subtract.at) events lo:hi of a chunk in the voxel sums.
+
+        Unbuffered scatter-adds straight into the grid: no full-grid temporary, as bincount makes, and
+        no signed copies of the events (measured fastest).
+        """
+        cell = chunk.cell[lo:hi]
+        scatter(self._count, cell, 1.0)
+        scatter(self._on, cell, chunk.p[lo:hi])
+        scatter(self._sum_x, cell, chunk.x[lo:hi])
+        scatter(self._sum_y, cell, chunk.y[lo:hi])
+        scatter(self._sum_dt, cell, chunk.dt[lo:hi])
 
     def mixed_voxels(self) -> VoxelCloud:
         """Centroids of the voxels holding both polarities (mean polarity strictly inside (0, 1))."""
