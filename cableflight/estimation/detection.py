@@ -157,15 +157,16 @@ def select_cable(
         if near_prediction(found.end, predicted_uv, settings.gate_px):
             # A far larger line elsewhere means the prediction itself went astray: take that one.
             return largest if largest.members.size > DOMINANT_RATIO * found.members.size else found
-    if largest is not None and _dominant(largest, labels, settings):
+    if largest is not None and _dominant(largest, labels, sizes, settings):
         return largest
     return None
 
 
-def _dominant(found: CableDetection, labels: npt.NDArray[np.int64], settings: EstimatorConfig) -> bool:
+def _dominant(
+    found: CableDetection, labels: npt.NDArray[np.int64], sizes: npt.NDArray[np.int64], settings: EstimatorConfig
+) -> bool:
     """The detection is large and far larger than any cluster outside it: nothing else looks like the cable."""
     if found.members.size < 2 * settings.min_cluster_size:
         return False
-    sizes = np.bincount(labels)
     others = np.delete(sizes, np.unique(labels[found.members]))
     return bool(others.size == 0 or found.members.size > DOMINANT_RATIO * int(others.max()))
