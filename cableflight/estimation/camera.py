@@ -128,31 +128,30 @@ class CableGeometry:
         n_B_dot = (x_C_dot @ self.R_BC.T) / self.length_m
         return n_B, n_B_dot
 
-    def depth_at(self, u: float, v: float) -> float:
-        """h(u, v) for one pixel in scalar arithmetic (NaN where the ray misses the sphere)."""
+    def _depth_terms(self, u: float, v: float) -> tuple[float, float, float, float, FloatArray, float]:
+        """For one pixel: the ray's (rx, ry), the quadratic's a and b, R_BC r, and z = h(u, v) (NaN
+        where the ray misses the sphere), in scalar arithmetic."""
         cam = self.camera
         rx, ry = (u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy
-        R, p = self.R_BC, self.p_B
-        b = float((R[:, 0] * rx + R[:, 1] * ry + R[:, 2]) @ p)
+        Rr = self.R_BC[:, 0] * rx + self.R_BC[:, 1] * ry + self.R_BC[:, 2]
         a = rx * rx + ry * ry + 1.0
-        disc = b * b - a * (float(p @ p) - self.length_m**2)
-        return (-b + math.sqrt(disc)) / a if disc >= 0.0 else math.nan
+        b = float(Rr @ self.p_B)
+        disc = b * b - a * (float(self.p_B @ self.p_B) - self.length_m**2)
+        z = (-b + math.sqrt(disc)) / a if disc >= 0.0 else math.nan
+        return rx, ry, a, b, Rr, z
+
+    def depth_at(self, u: float, v: float) -> float:
+        """h(u, v) for one pixel in scalar arithmetic (NaN where the ray misses the sphere)."""
+        return self._depth_terms(u, v)[5]
 
     def cable_in_body_at(self, u: float, v: float, u_dot: float, v_dot: float) -> tuple[FloatArray, FloatArray]:
         """cable_in_body for one pixel, in scalar arithmetic (the per-update path; numpy's per-call
         overhead dominates for a single point). Same equations, checked against it in the tests."""
-        cam = self.camera
-        rx, ry = (u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy
-        R, p = self.R_BC, self.p_B
-        Rr = R[:, 0] * rx + R[:, 1] * ry + R[:, 2]
-        a = rx * rx + ry * ry + 1.0
-        b = float(Rr @ p)
-        c = float(p @ p) - self.length_m**2
-        disc = b * b - a * c
-        if disc < 0.0:
+        rx, ry, a, b, Rr, z = self._depth_terms(u, v)
+        if math.isnan(z):
             nan = np.full(3, np.nan)
             return nan, nan
-        z = (-b + math.sqrt(disc)) / a
+        cam, R, p = self.camera, self.R_BC, self.p_B
         dF_dz = 2.0 * (a * z + b)
         h_u = -(z * z * 2.0 * rx / cam.fx + 2.0 * z * float(R[:, 0] @ p) / cam.fx) / dF_dz
         h_v = -(z * z * 2.0 * ry / cam.fy + 2.0 * z * float(R[:, 1] @ p) / cam.fy) / dF_dz
