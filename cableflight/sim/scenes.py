@@ -76,7 +76,7 @@ def _indoor(rng: np.random.Generator) -> SceneSpec:
         mount=MountConfig(),
         cable=CableConfig(length_m=1.7, diameter_m=0.008, end_offset_m=0.04),
         # Table II's indoor voxels but 5 ms bins, not 10: the end along the cable is sharper in time,
-        # which halved the theta_L error in simulation (0.8-0.96 deg against 0.9-1.06 on seeds 1-3).
+        # which lowered the theta_L error in simulation (0.8-0.96 deg against 0.9-1.06 on seeds 1-3).
         estimator=EstimatorConfig(
             voxel_u_px=5, voxel_v_px=5, voxel_ms=5.0, cluster_tolerance_px=8.0, time_scale_px_per_ms=0.5
         ),
