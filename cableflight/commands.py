@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from cableflight.config import Config, load_config
 from cableflight.errors import InputFileError
@@ -72,6 +73,7 @@ class EstimateRun:
     accuracy: Accuracy | None
     timings: dict[str, dict[str, float]]
     recording: Recording
+    truth: dict[str, npt.NDArray[np.float64]] | None
 
 
 def _check_sensor(recording: Recording, config: Config, source: Path) -> None:
@@ -107,7 +109,7 @@ def run_estimate(events_path: Path, config_path: Path, attitude_path: Path | Non
     with _progress(total=int(recording.events.shape[0]), unit="ev", desc="estimating") as bar:
         table = estimate_recording(recording.events, config, track, clock, progress=bar.update)
     score = accuracy(table, truth) if truth is not None else None
-    return EstimateRun(table, score, stage_timings(clock.samples), recording)
+    return EstimateRun(table, score, stage_timings(clock.samples), recording, truth)
 
 
 def _write_estimates(path: Path, table: EstimateTable) -> None:
@@ -139,8 +141,7 @@ def estimate(args: argparse.Namespace) -> int:
     if args.report is not None:
         args.report.write_text(json.dumps(_report(run, args.events), indent=2) + "\n", encoding="utf-8")
     if args.plot is not None:
-        truth = read_table(args.truth, TRUTH_HEADER) if args.truth is not None else None
-        plot_estimates(run.table, truth, args.plot)
+        plot_estimates(run.table, run.truth, args.plot)
     total = run.timings.get("total", {})
     log.info("estimated", updates=int(run.table.t_us.shape[0]), out=str(args.out),
              update_median_us=round(total.get("median_us", float("nan")), 1),
@@ -164,7 +165,7 @@ def demo(args: argparse.Namespace) -> int:
         run = run_estimate(paths["events"], paths["config"], paths["attitude"], paths["truth"])
         _write_estimates(out / "estimate.csv", run.table)
         (out / "report.json").write_text(json.dumps(_report(run, paths["events"]), indent=2) + "\n")
-        plot_estimates(run.table, read_table(paths["truth"], TRUTH_HEADER), out / "estimate.png")
+        plot_estimates(run.table, run.truth, out / "estimate.png")
         if run.accuracy is not None:
             rows.append((f"{name} (seed {args.seed})", run.accuracy))
     print(format_accuracy(rows))
