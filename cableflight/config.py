@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any, Self
+from typing import Any, Literal, Self
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -21,6 +21,8 @@ __all__ = [
     "Config",
     "EstimatorConfig",
     "MountConfig",
+    "NmpcConfig",
+    "VehicleConfig",
     "load_config",
     "parse_config",
 ]
@@ -142,6 +144,64 @@ class EstimatorConfig(_Section):
         return self
 
 
+class VehicleConfig(_Section):
+    """Eq. 5's vehicle: its mass and the autopilot's inner loops as first-order systems (identify them).
+
+    Defaults are for an ArduCopter octorotor of about 8 kg with ATC_INPUT_TC near 0.15 s: a step in the
+    roll or pitch target is followed with a time constant near 0.2 s and unit gain, yaw near 0.5 s, and
+    the climb-rate loop (PSC_VELZ_P) near 0.3 s. Fit them from a flight log of targets against attitude.
+    """
+
+    mass_kg: float = Field(default=8.0, gt=0.0, le=200.0)
+    tau_roll_s: float = Field(default=0.2, gt=0.0, le=5.0)
+    tau_pitch_s: float = Field(default=0.2, gt=0.0, le=5.0)
+    tau_yaw_s: float = Field(default=0.5, gt=0.0, le=10.0)
+    gain_roll: float = Field(default=1.0, gt=0.0)
+    gain_pitch: float = Field(default=1.0, gt=0.0)
+    gain_yaw: float = Field(default=1.0, gt=0.0)
+    tau_z_s: float = Field(default=0.3, gt=0.0, le=5.0)
+    gain_z: float = Field(default=1.0, gt=0.0)
+
+
+class NmpcConfig(_Section):
+    """Eq. 14: horizon, weights and input bounds, and the solver that runs it."""
+
+    backend: Literal["rti", "rti-hpipm", "ipopt"] = "rti"
+    # The paper's behaviour needs about 2 s of look-ahead (half a swing period of a 3.8 m cable).
+    horizon_s: float = Field(default=2.0, gt=0.0, le=20.0)
+    intervals: int = Field(default=20, ge=2, le=200)
+    rk4_substeps: int = Field(default=1, ge=1, le=20)
+    # Diagonal weights of Q (position, velocity, roll/pitch/yaw, cable angles, cable rates) and R.
+    weight_position: Vector3 = (4.0, 4.0, 20.0)
+    weight_velocity: Vector3 = (1.0, 1.0, 4.0)
+    # Yaw heavily weighted: with a light one the solver yaws ~28 deg to get sqrt(2) more horizontal
+    # acceleration out of the separate roll and pitch boxes.
+    weight_attitude: Vector3 = (1.0, 1.0, 50.0)
+    weight_cable_angle: float = Field(default=40.0, ge=0.0)
+    weight_cable_rate: float = Field(default=20.0, ge=0.0)
+    weight_input: tuple[float, float, float, float] = (80.0, 80.0, 50.0, 10.0)
+    # Input boxes: |roll_d|, |pitch_d| (ArduCopter's ANGLE_MAX is 30 deg by default; stay inside it), yaw
+    # target within +-pi of the reference, climb rate within what WPNAV_SPEED_UP/DN allow.
+    max_tilt_rad: float = Field(default=0.35, gt=0.0, lt=1.2)
+    max_climb_m_s: float = Field(default=1.0, gt=0.0)
+    max_descent_m_s: float = Field(default=1.0, gt=0.0)
+    # Optional hard bound on |phi_L| and |theta_L| over the horizon (rti-hpipm and ipopt only).
+    max_cable_angle_rad: float | None = Field(default=None, gt=0.0, lt=1.5)
+    # Compile the solver's CasADi functions to C once and cache them (gcc; falls back to interpreted).
+    compile: bool = True
+    cache_dir: str | None = None
+
+    @model_validator(mode="after")
+    def _bound_fits_backend(self) -> Self:
+        if self.max_cable_angle_rad is not None and self.backend == "rti":
+            raise ValueError("max_cable_angle_rad needs backend 'rti-hpipm' or 'ipopt' (rti bounds inputs only)")
+        return self
+
+    @property
+    def dt_s(self) -> float:
+        return self.horizon_s / self.intervals
+
+
 class Config(_Section):
     """The whole configuration file."""
 
@@ -149,6 +209,8 @@ class Config(_Section):
     mount: MountConfig = MountConfig()
     cable: CableConfig = CableConfig()
     estimator: EstimatorConfig = EstimatorConfig()
+    vehicle: VehicleConfig = VehicleConfig()
+    nmpc: NmpcConfig = NmpcConfig()
 
 
 def _where(loc: tuple[int | str, ...]) -> str:

@@ -1,0 +1,85 @@
+"""Dense strictly convex QP with box constraints, min 1/2 x'Hx + g'x s.t. lb <= x <= ub.
+
+Primal-dual active set (Hintermueller, Ito, Kunisch 2002): guess which bounds are active from
+x - c (Hx + g), solve the free block exactly, repeat until the guess repeats; then the KKT conditions
+hold exactly. Started from x = 0, which in RTI is the previous solution (shifted), so the guess is
+usually right at once: one or two Cholesky solves per control step. PDAS can cycle on hard problems,
+so after `max_iter` guesses it hands over to OSQP, which always converges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import osqp
+import scipy.linalg
+import scipy.sparse
+
+__all__ = ["BoxQpResult", "solve_box_qp"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class BoxQpResult:
+    x: FloatArray
+    ok: bool
+    iterations: int
+    method: str
+
+
+def solve_box_qp(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, max_iter: int = 15) -> BoxQpResult:
+    """The minimiser of 1/2 x'Hx + g'x on the box [lb, ub] (H symmetric positive definite, lb <= ub)."""
+    n = len(g)
+    if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+        return BoxQpResult(np.full(n, np.nan), False, 0, "non_finite")
+    scale = 1.0 / np.diag(H)
+    x = np.clip(np.zeros(n), lb, ub)
+    lower = upper = np.zeros(n, dtype=bool)
+    for iteration in range(1, max_iter + 1):
+        trial = x - scale * (H @ x + g)
+        new_lower, new_upper = trial <= lb, trial >= ub
+        if iteration > 1 and np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
+            return BoxQpResult(x, True, iteration - 1, "pdas")
+        lower, upper = new_lower, new_upper & ~new_lower
+        solved = _solve_free(H, g, lb, ub, lower, upper)
+        if solved is None:
+            break
+        x = solved
+    return _osqp_fallback(H, g, lb, ub)
+
+
+def _solve_free(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, lower: npt.NDArray[np.bool_],
+                upper: npt.NDArray[np.bool_]) -> FloatArray | None:
+    """Bounds in the active sets held, the free block solved by Cholesky; None if that block is not PD."""
+    x = np.where(lower, lb, np.where(upper, ub, 0.0))
+    free = ~(lower | upper)
+    if not free.any():
+        return x
+    try:
+        if free.all():
+            factor = scipy.linalg.cho_factor(H, check_finite=False)
+            return np.asarray(scipy.linalg.cho_solve(factor, -g, check_finite=False))
+        fixed = ~free
+        rhs = -g[free] - H[np.ix_(free, fixed)] @ x[fixed]
+        factor = scipy.linalg.cho_factor(H[np.ix_(free, free)], check_finite=False)
+    except np.linalg.LinAlgError:
+        return None
+    x[free] = scipy.linalg.cho_solve(factor, rhs, check_finite=False)
+    return x
+
+
+def _osqp_fallback(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray) -> BoxQpResult:
+    n = len(g)
+    solver = osqp.OSQP()
+    try:
+        solver.setup(scipy.sparse.csc_matrix(np.triu(H)), g, scipy.sparse.identity(n, format="csc"), lb, ub,
+                     verbose=False, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000)
+    except (ValueError, osqp.OSQPException):  # H not positive semidefinite after all: no answer, say so
+        return BoxQpResult(np.full(n, np.nan), False, 0, "osqp_setup")
+    res = solver.solve(raise_error=False)
+    ok = res.info.status_val in (1, 2) and res.x is not None and bool(np.all(np.isfinite(res.x)))
+    x = np.clip(np.asarray(res.x, dtype=float), lb, ub) if ok else np.full(n, np.nan)
+    return BoxQpResult(x, ok, int(res.info.iter), "osqp")

@@ -1,0 +1,381 @@
+"""Solver back-ends for the OCP of Eq. 14, behind one `Nmpc` protocol and a name -> class table.
+
+- "rti": real-time iteration, condensed. One Gauss-Newton SQP step per control step, linearised once at
+  the shifted previous solution. The cost is quadratic in w, so the Gauss-Newton Hessian is the exact,
+  constant cost Hessian; only the dynamics' Jacobians change, evaluated for all stages in one compiled
+  call. The states are eliminated (x = Gamma du + free response) and the dense QP in the 4N inputs, whose
+  only constraints are the input boxes, is solved by a warm-started primal-dual active set.
+- "rti-hpipm": the same step on the sparse QP, solved by HPIPM (Riccati interior point). Slower through
+  CasADi's interface, but it takes state bounds: the back-end for a hard cable-angle bound.
+- "ipopt": the full NLP to convergence by IPOPT, warm-started in primal and dual: the reference.
+
+A result carries its status; a failed or non-finite solve has ok=False and the caller must not send it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, Protocol
+
+import casadi as ca
+import numpy as np
+import numpy.typing as npt
+
+from cableflight.control.boxqp import solve_box_qp
+from cableflight.control.compiled import CompileError, compiled, default_cache_dir
+from cableflight.control.model import NU, NX
+from cableflight.control.ocp import Ocp, OcpSpec
+
+__all__ = ["BACKENDS", "CondensedRti", "HpipmRti", "IpoptNmpc", "Nmpc", "NmpcResult", "make_nmpc"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class NmpcResult:
+    """One solve: the first input to apply, the predicted trajectory, and how the solve went."""
+
+    u: FloatArray
+    ok: bool
+    status: str
+    iterations: int
+    solve_time_s: float
+    states: FloatArray
+    inputs: FloatArray
+    cost: float
+
+
+class Nmpc(Protocol):
+    """A receding-horizon controller: solve from the measured state, `elapsed_s` after the previous solve."""
+
+    name: ClassVar[str]
+    ocp: Ocp
+
+    def solve(self, x_init: FloatArray, x_ref: npt.ArrayLike, tension_N: float, elapsed_s: float) -> NmpcResult: ...
+
+    def reset(self) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SolverOptions:
+    """How a back-end runs, as opposed to what it solves (OcpSpec)."""
+
+    # SQP steps per control step for the RTI back-ends: 1 is RTI; more iterate towards the NLP's solution.
+    sqp_iterations: int = 1
+    # Compile the CasADi functions to C (cached in cache_dir); falls back to the interpreter without gcc.
+    compile: bool = True
+    cache_dir: Path | None = None
+    ipopt_max_iter: int = 200
+
+
+class _WarmStart:
+    """The previous solution, shifted by the time elapsed since it was computed."""
+
+    def __init__(self, ocp: Ocp) -> None:
+        self.ocp = ocp
+        self.w: FloatArray | None = None
+
+    def guess(self, x_init: FloatArray, refs: FloatArray, tension_N: float, elapsed_s: float) -> FloatArray:
+        if self.w is None:
+            return self.ocp.initial_guess(x_init, refs, tension_N)
+        return self.ocp.shifted(self.w, elapsed_s / self.ocp.spec.dt_s)
+
+
+# Eq. 4 is singular at phi_L = +-90 deg; a prediction beyond this has left the model's domain.
+_MAX_PREDICTED_CABLE_ANGLE_RAD = np.radians(80.0)
+
+
+def _result(ocp: Ocp, w: FloatArray, ok: bool, status: str, iterations: int, started: float, cost: float) -> NmpcResult:
+    if ok and not bool(np.all(np.isfinite(w))):
+        ok, status = False, "non_finite"
+    elif ok and float(np.abs(w[ocp.x_index][:, 9:11]).max()) > _MAX_PREDICTED_CABLE_ANGLE_RAD:
+        ok, status = False, "diverged"
+    return NmpcResult(u=w[ocp.u_index[0]].copy(), ok=ok, status=status, iterations=iterations,
+                      solve_time_s=time.perf_counter() - started, states=w[ocp.x_index].copy(),
+                      inputs=w[ocp.u_index].copy(), cost=cost)
+
+
+def _rejected(ocp: Ocp, x_init: FloatArray, started: float) -> NmpcResult | None:
+    """A failed result for a measured state the OCP cannot start from, else None."""
+    x = np.asarray(x_init, dtype=float)
+    if x.shape != (NX,):
+        raise ValueError(f"x_init must have shape ({NX},), got {x.shape}")
+    if np.all(np.isfinite(x)) and abs(x[9]) < _MAX_PREDICTED_CABLE_ANGLE_RAD:
+        return None
+    w = np.full(ocp.nw, np.nan)
+    return _result(ocp, w, False, "bad_initial_state", 0, started, float("nan"))
+
+
+def _maybe_compiled(function: ca.Function, options: SolverOptions) -> ca.Function:
+    if not options.compile:
+        return function
+    try:
+        return compiled(function, options.cache_dir or default_cache_dir())
+    except CompileError:
+        return function  # the interpreter computes the same numbers, only slower
+
+
+class CondensedRti:
+    """RTI on the condensed QP (inputs only), solved by a warm-started active set."""
+
+    name: ClassVar[str] = "rti"
+
+    def __init__(self, spec: OcpSpec, options: SolverOptions | None = None) -> None:
+        if spec.max_cable_angle_rad is not None:
+            raise ValueError("the condensed RTI back-end takes input bounds only; use rti-hpipm for a cable bound")
+        self.options = options or SolverOptions()
+        self.ocp = Ocp(spec)
+        self._warm = _WarmStart(self.ocp)
+        self._linearise = _Buffered(_maybe_compiled(self._build_linearise(), self.options), self.ocp)
+        N = self.ocp.N
+        self._q_sqrt = np.sqrt(np.tile(np.asarray(spec.state_weights), N - 1))
+        self._scaled = np.empty((NX * (N - 1), 1 + NU * N))
+        self._r_diag = np.tile(np.asarray(spec.input_weights), N)
+        self._u_min, self._u_max = np.tile(spec.input_min, N), np.tile(spec.input_max, N)
+
+    def _build_linearise(self) -> ca.Function:
+        """(w, tension) -> (F, A, B) for every interval: F (13, N), A (13, 13 N), B (13, 4 N)."""
+        ocp = self.ocp
+        w, t = ca.SX.sym("w", ocp.nw), ca.SX.sym("tension_N")
+        stage = ocp.stage_linearisation()
+        parts = [stage(w[ocp.x_index[k]], w[ocp.u_index[k]], t) for k in range(ocp.N)]
+        # Dense outputs: the numpy buffers below receive every entry, structural zeros included.
+        return ca.Function(f"rti_linearise_{ocp.N}", [w, t],
+                           [ca.densify(ca.horzcat(*[p[i] for p in parts])) for i in range(3)])
+
+    def solve(self, x_init: FloatArray, x_ref: npt.ArrayLike, tension_N: float, elapsed_s: float) -> NmpcResult:
+        started = time.perf_counter()
+        if (rejected := _rejected(self.ocp, x_init, started)) is not None:
+            return rejected
+        refs = self.ocp.references(x_ref)
+        w = self._warm.guess(x_init, refs, tension_N, elapsed_s)
+        u_ref = self.ocp.w_reference(refs, tension_N)[self.ocp.u_index]
+        ok, status = True, "ok"
+        for _ in range(self.options.sqp_iterations):
+            with np.errstate(all="ignore"):  # a diverging linearisation is reported below, not warned about
+                step = self._sqp_step(w, x_init, refs, u_ref, tension_N)
+            if step is None:
+                ok, status = False, "qp_failed"
+                break
+            w = step
+        result = _result(self.ocp, w, ok, status, self.options.sqp_iterations, started,
+                         self.ocp.cost(w, refs, tension_N, u_ref))
+        self._warm.w = w if result.ok else None
+        return result
+
+    def _sqp_step(self, w: FloatArray, x_init: FloatArray, refs: FloatArray, u_ref: FloatArray,
+                  tension_N: float) -> FloatArray | None:
+        ocp, N = self.ocp, self.ocp.N
+        X, U = w[ocp.x_index], w[ocp.u_index]
+        F, A, B = self._linearise(w, tension_N)
+        gaps = F - X[1:]
+        response = _condense(A, B, gaps, x_init - X[0])
+        H, g = self._dense_qp(response, X - refs, U - u_ref)
+        du = U.ravel()
+        qp = solve_box_qp(H, g, self._u_min - du, self._u_max - du)
+        if not qp.ok:
+            return None
+        out = w.copy()
+        out[ocp.x_index] = X + response[:, :, 0] + response[:, :, 1:] @ qp.x
+        out[ocp.u_index] = U + qp.x.reshape(N, NU)
+        return out
+
+    def _dense_qp(self, response: FloatArray, state_err: FloatArray,
+                  input_err: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """H = Gamma' Qbar Gamma + Rbar and g = Gamma' Qbar (free + e) + Rbar f; stage 0 is pinned, so skipped.
+
+        One product of the weighted [free, Gamma] with itself gives Gamma'QGamma and Gamma'Q free together;
+        it dominates the step (247 x 81 x 81 at N = 20). dsyrk's upper triangle plus the symmetrising copy
+        measured no faster.
+        """
+        N, P = self.ocp.N, self.ocp.P
+        weighted = np.multiply(response[1:N].reshape(-1, 1 + NU * N), self._q_sqrt[:, None], out=self._scaled)
+        product = weighted.T @ weighted
+        last = response[N]
+        last_P = last.T @ P
+        H = product[1:, 1:] + last_P[1:] @ last[:, 1:]
+        H[np.diag_indices_from(H)] += self._r_diag
+        g = (product[1:, 0] + weighted[:, 1:].T @ (self._q_sqrt * state_err[1:N].ravel())
+             + last_P[1:] @ (last[:, 0] + state_err[N]) + self._r_diag * input_err.ravel())
+        return H, g
+
+    def reset(self) -> None:
+        self._warm.w = None
+
+
+class _Buffered:
+    """Calls the linearisation through CasADi's buffer interface, straight into preallocated numpy arrays.
+
+    An ordinary call converts each DM result to numpy, which cost 120 us for the Jacobians at N = 20 (more
+    than computing them); the buffer call costs 4 us.
+    """
+
+    def __init__(self, function: ca.Function, ocp: Ocp) -> None:
+        N = ocp.N
+        self._w: FloatArray = np.zeros(ocp.nw)
+        self._t: FloatArray = np.zeros(1)
+        # CasADi writes column-major: the (13, 13 N) matrix [A_0 .. A_N-1] lands as rows of A_k^T.
+        self._F, self._At, self._Bt = np.zeros((N, NX)), np.zeros((N, NX, NX)), np.zeros((N, NU, NX))
+        self._buffer, self._trigger = function.buffer()
+        # CasADi's stub asks for a size; the binding takes it from the buffer itself.
+        for i, arr in enumerate((self._w, self._t)):
+            self._buffer.set_arg(i, arr.data)  # type: ignore[call-arg]
+        for i, out in enumerate((self._F, self._At, self._Bt)):
+            self._buffer.set_res(i, out.data)  # type: ignore[call-arg]
+
+    def __call__(self, w: FloatArray, tension_N: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """F_k (N, 13), A_k (N, 13, 13), B_k (N, 13, 4) at the stages of w."""
+        self._w[:] = w
+        self._t[0] = tension_N
+        self._trigger()
+        return self._F.copy(), self._At.transpose(0, 2, 1).copy(), self._Bt.transpose(0, 2, 1).copy()
+
+
+def _condense(A: FloatArray, B: FloatArray, gaps: FloatArray, dx0: FloatArray) -> FloatArray:
+    """The states eliminated from dx_{k+1} = A_k dx_k + B_k du_k + gap_k: dx_k = R_k [1; du], shape (N+1, 13, 1+4N).
+
+    Column 0 of R_k is the free response (du = 0), the rest is Gamma_k. Stage k depends only on the inputs
+    before k, so each stage is one product over the columns that can be non-zero.
+    """
+    N = len(A)
+    response = np.zeros((N + 1, NX, 1 + NU * N))
+    response[0, :, 0] = dx0
+    for k in range(N):
+        cols = 1 + NU * k
+        response[k + 1, :, :cols] = A[k] @ response[k, :, :cols]
+        response[k + 1, :, 0] += gaps[k]
+        response[k + 1, :, cols : cols + NU] = B[k]
+    return response
+
+
+class HpipmRti:
+    """RTI on the sparse multiple-shooting QP, solved by HPIPM through CasADi; takes state bounds."""
+
+    name: ClassVar[str] = "rti-hpipm"
+
+    def __init__(self, spec: OcpSpec, options: SolverOptions | None = None) -> None:
+        self.options = options or SolverOptions()
+        self.ocp = Ocp(spec)
+        self._warm = _WarmStart(self.ocp)
+        self._h = ca.sparsify(ca.DM(self.ocp.hessian))
+        prepare, a_sparsity = self._build_prepare()
+        self._prepare = _maybe_compiled(prepare, self.options)
+        N = self.ocp.N
+        qp_opts: dict[str, Any] = {
+                   "N": N, "nx": [NX] * (N + 1), "nu": [NU] * N + [0], "ng": [0] * (N + 1), "error_on_fail": False,
+                   # CasADi's interface boxes every state; "infinite" bounds become +-inf. At 1e8 HPIPM's
+                   # interior point never met its tolerance, at 1e4 (far beyond any step) it converges.
+                   "inf": 1e4, "hpipm": {"mode": "speed_abs", "iter_max": 50}}
+        self._qp = ca.conic("nmpc_qp", "hpipm", {"h": self._h.sparsity(), "a": a_sparsity}, qp_opts)
+
+    def _build_prepare(self) -> tuple[ca.Function, ca.Sparsity]:
+        """(w, p, lb, ub) -> (QP gradient, constraint matrix, gap bounds, step bounds) as one SX function."""
+        ocp, N = self.ocp, self.ocp.N
+        w, p = ca.SX.sym("w", ocp.nw), ca.SX.sym("p", ocp.np)
+        lb, ub = ca.SX.sym("lb", ocp.nw), ca.SX.sym("ub", ocp.nw)
+        x_init, tension = p[:NX], p[ocp.np - 1]
+        stage = ocp.stage_linearisation()
+        rows, gaps = [], []
+        for k in range(N):
+            f, a, b = stage(w[ocp.x_index[k]], w[ocp.u_index[k]], tension)
+            rows.append(ca.horzcat(ca.SX(NX, (NX + NU) * k), a, b, -ca.SX.eye(NX), ca.SX(NX, (NX + NU) * (N - k - 1))))
+            gaps.append(f - w[ocp.x_index[k + 1]])
+        a_matrix = ca.vertcat(*rows)
+        refs = ca.reshape(p[NX : NX + NX * (N + 1)], NX, N + 1)
+        w_ref: list[Any] = []
+        for k in range(N):
+            w_ref += [refs[:, k], ocp.hover_u(tension, refs[8, k])]
+        w_ref.append(refs[:, N])
+        gradient = ca.mtimes(ca.SX(self._h), w - ca.vertcat(*w_ref))
+        lb_w, ub_w = ca.vertcat(x_init, lb[NX:]), ca.vertcat(x_init, ub[NX:])
+        fn = ca.Function(f"rti_hpipm_prepare_{N}", [w, p, lb, ub],
+                         [gradient, a_matrix, -ca.vertcat(*gaps), lb_w - w, ub_w - w])
+        return fn, a_matrix.sparsity()
+
+    def solve(self, x_init: FloatArray, x_ref: npt.ArrayLike, tension_N: float, elapsed_s: float) -> NmpcResult:
+        started = time.perf_counter()
+        if (rejected := _rejected(self.ocp, x_init, started)) is not None:
+            return rejected
+        refs = self.ocp.references(x_ref)
+        w = self._warm.guess(x_init, refs, tension_N, elapsed_s)
+        p = self.ocp.parameters(x_init, refs, tension_N)
+        ok, status = True, "ok"
+        for _ in range(self.options.sqp_iterations):
+            g, a, gap, lbx, ubx = self._prepare(w, p, self.ocp.w_lb, self.ocp.w_ub)
+            sol = self._qp(h=self._h, g=g, a=a, lba=gap, uba=gap, lbx=lbx, ubx=ubx)
+            stats = self._qp.stats()
+            if not stats.get("success", False):
+                ok, status = False, f"qp_status_{stats.get('return_status', 'unknown')}"
+                break
+            w = w + np.asarray(sol["x"]).ravel()
+        result = _result(self.ocp, w, ok, status, self.options.sqp_iterations, started,
+                         self.ocp.cost(w, refs, tension_N))
+        self._warm.w = w if result.ok else None
+        return result
+
+    def reset(self) -> None:
+        self._warm.w = None
+
+
+class IpoptNmpc:
+    """The whole NLP to convergence by IPOPT (MUMPS), warm-started from the shifted primal and dual solution."""
+
+    name: ClassVar[str] = "ipopt"
+
+    def __init__(self, spec: OcpSpec, options: SolverOptions | None = None) -> None:
+        self.options = options or SolverOptions()
+        self.ocp = Ocp(spec)
+        w, p, cost, gaps = self.ocp.symbolic()
+        nlp: dict[str, Any] = {"x": w, "p": p, "f": cost, "g": gaps}
+        opts: dict[str, Any] = {"expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                "ipopt.max_iter": self.options.ipopt_max_iter, "ipopt.tol": 1e-8}
+        self._cold = ca.nlpsol("nmpc_ipopt", "ipopt", nlp, opts)
+        warm = opts | {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                       "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-4}
+        self._warm_solver = ca.nlpsol("nmpc_ipopt_warm", "ipopt", nlp, warm)
+        self._warm = _WarmStart(self.ocp)
+        self._duals: tuple[FloatArray, FloatArray] | None = None
+
+    def solve(self, x_init: FloatArray, x_ref: npt.ArrayLike, tension_N: float, elapsed_s: float) -> NmpcResult:
+        started = time.perf_counter()
+        if (rejected := _rejected(self.ocp, x_init, started)) is not None:
+            return rejected
+        refs = self.ocp.references(x_ref)
+        lb, ub = self.ocp.bounds_for(x_init)
+        args: dict[str, Any] = {"x0": self._warm.guess(x_init, refs, tension_N, elapsed_s), "lbx": lb, "ubx": ub,
+                                   "p": self.ocp.parameters(x_init, refs, tension_N), "lbg": 0.0, "ubg": 0.0}
+        solver = self._cold
+        if self._duals is not None:
+            solver = self._warm_solver
+            args |= {"lam_g0": self._duals[0], "lam_x0": self._duals[1]}
+        sol = solver(**args)
+        stats = solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        result = _result(self.ocp, w, bool(stats["success"]), str(stats["return_status"]), int(stats["iter_count"]),
+                         started, float(sol["f"]))
+        if result.ok:
+            self._warm.w = w
+            self._duals = (np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel())
+        else:
+            self.reset()
+        return result
+
+    def reset(self) -> None:
+        self._warm.w = None
+        self._duals = None
+
+
+BACKENDS: dict[str, type[CondensedRti] | type[HpipmRti] | type[IpoptNmpc]] = {
+    cls.name: cls for cls in (CondensedRti, HpipmRti, IpoptNmpc)
+}
+
+
+def make_nmpc(backend: str, spec: OcpSpec, options: SolverOptions | None = None) -> Nmpc:
+    """The back-end named `backend` (see BACKENDS) on the OCP `spec`."""
+    try:
+        cls = BACKENDS[backend]
+    except KeyError:
+        raise ValueError(f"unknown NMPC back-end {backend!r} (choose from {', '.join(BACKENDS)})") from None
+    return cls(spec, options)
