@@ -16,6 +16,8 @@ def test_root_config_toml_is_valid_and_holds_the_papers_defaults() -> None:
     assert (config.estimator.voxel_u_px, config.estimator.voxel_v_px, config.estimator.voxel_ms) == (10, 3, 5.0)
     assert config.estimator.bezier_points == 100
     assert config.estimator.update_period_ms == 5.0
+    assert config.nmpc.horizon_s == 2.0 and config.nmpc.intervals == 20
+    assert config.vehicle == Config().vehicle and config.nmpc == Config().nmpc  # the file documents the defaults
 
 
 def test_three_sections_are_a_complete_file(tmp_path: Path) -> None:
@@ -40,6 +42,10 @@ def test_three_sections_are_a_complete_file(tmp_path: Path) -> None:
         ('[cable]\nlength_m = "long"\n', "c.toml: [cable] length_m: Input should be a valid number"),
         ("[estimator]\nvoxel_ms = 50.0\n", "c.toml: [estimator]: voxel_ms (50.0) must not exceed window_ms"),
         ("[camera\nfx = 1\n", "c.toml: invalid TOML"),
+        ('[nmpc]\nbackend = "acado"\n', "c.toml: [nmpc] backend: Input should be 'rti', 'rti-hpipm' or 'ipopt'"),
+        ("[nmpc]\nmax_cable_angle_rad = 0.3\n", "c.toml: [nmpc]: max_cable_angle_rad needs backend 'rti-hpipm'"),
+        ("[vehicle]\ntau_roll_s = 0.0\n", "c.toml: [vehicle] tau_roll_s: Input should be greater than 0"),
+        ("[nmpc]\nweight_position = [1.0, 2.0]\n", "c.toml: [nmpc] weight_position"),
     ],
 )
 def test_bad_config_names_file_section_and_key(tmp_path: Path, toml: str, message: str) -> None:
