@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 import osqp
-import scipy.linalg
+import scipy.linalg.lapack
 import scipy.sparse
 
 __all__ = ["BoxQpResult", "solve_box_qp"]
@@ -58,17 +58,25 @@ def _solve_free(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, lo
     free = ~(lower | upper)
     if not free.any():
         return x
-    try:
-        if free.all():
-            factor = scipy.linalg.cho_factor(H, check_finite=False)
-            return np.asarray(scipy.linalg.cho_solve(factor, -g, check_finite=False))
-        fixed = ~free
-        rhs = -g[free] - H[np.ix_(free, fixed)] @ x[fixed]
-        factor = scipy.linalg.cho_factor(H[np.ix_(free, free)], check_finite=False)
-    except np.linalg.LinAlgError:
+    if free.all():
+        return _cholesky_solve(H.copy(), -g)
+    fixed = ~free
+    rhs = -g[free] - H[np.ix_(free, fixed)] @ x[fixed]
+    solved = _cholesky_solve(H[np.ix_(free, free)], rhs)
+    if solved is None:
         return None
-    x[free] = scipy.linalg.cho_solve(factor, rhs, check_finite=False)
+    x[free] = solved
     return x
+
+
+def _cholesky_solve(M: FloatArray, rhs: FloatArray) -> FloatArray | None:
+    """M^-1 rhs by LAPACK's potrf/potrs directly (scipy's cho_factor wrapper doubled the cost at this size);
+    None when M is not positive definite. M is overwritten."""
+    factor, info = scipy.linalg.lapack.dpotrf(M, lower=0, clean=0, overwrite_a=1)
+    if info != 0:
+        return None
+    x, info = scipy.linalg.lapack.dpotrs(factor, rhs, lower=0)
+    return np.asarray(x) if info == 0 else None
 
 
 def _osqp_fallback(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray) -> BoxQpResult:

@@ -14,6 +14,7 @@ A result carries its status; a failed or non-finite solve has ok=False and the c
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -87,14 +88,20 @@ class _WarmStart:
 _MAX_PREDICTED_CABLE_ANGLE_RAD = np.radians(80.0)
 
 
-def _result(ocp: Ocp, w: FloatArray, ok: bool, status: str, iterations: int, started: float, cost: float) -> NmpcResult:
-    if ok and not bool(np.all(np.isfinite(w))):
+def _checked(states: FloatArray, inputs: FloatArray, ok: bool, status: str, iterations: int, started: float,
+             cost: float) -> NmpcResult:
+    """The result, failed if the trajectory is not finite or has left the model's domain."""
+    # One sum tells both: NaN and inf propagate (a finite trajectory whose sum overflows has diverged anyway).
+    if ok and not math.isfinite(float(states.sum()) + float(inputs.sum())):
         ok, status = False, "non_finite"
-    elif ok and float(np.abs(w[ocp.x_index][:, 9:11]).max()) > _MAX_PREDICTED_CABLE_ANGLE_RAD:
+    elif ok and float(np.abs(states[:, 9:11]).max()) > _MAX_PREDICTED_CABLE_ANGLE_RAD:
         ok, status = False, "diverged"
-    return NmpcResult(u=w[ocp.u_index[0]].copy(), ok=ok, status=status, iterations=iterations,
-                      solve_time_s=time.perf_counter() - started, states=w[ocp.x_index].copy(),
-                      inputs=w[ocp.u_index].copy(), cost=cost)
+    return NmpcResult(u=inputs[0].copy(), ok=ok, status=status, iterations=iterations,
+                      solve_time_s=time.perf_counter() - started, states=states, inputs=inputs, cost=cost)
+
+
+def _result(ocp: Ocp, w: FloatArray, ok: bool, status: str, iterations: int, started: float, cost: float) -> NmpcResult:
+    return _checked(w[ocp.x_index], w[ocp.u_index], ok, status, iterations, started, cost)
 
 
 def _rejected(ocp: Ocp, x_init: FloatArray, started: float) -> NmpcResult | None:
@@ -102,7 +109,7 @@ def _rejected(ocp: Ocp, x_init: FloatArray, started: float) -> NmpcResult | None
     x = np.asarray(x_init, dtype=float)
     if x.shape != (NX,):
         raise ValueError(f"x_init must have shape ({NX},), got {x.shape}")
-    if np.all(np.isfinite(x)) and abs(x[9]) < _MAX_PREDICTED_CABLE_ANGLE_RAD:
+    if math.isfinite(float(x.sum())) and abs(x[9]) < _MAX_PREDICTED_CABLE_ANGLE_RAD:
         return None
     w = np.full(ocp.nw, np.nan)
     return _result(ocp, w, False, "bad_initial_state", 0, started, float("nan"))
@@ -127,60 +134,70 @@ class CondensedRti:
             raise ValueError("the condensed RTI back-end takes input bounds only; use rti-hpipm for a cable bound")
         self.options = options or SolverOptions()
         self.ocp = Ocp(spec)
-        self._warm = _WarmStart(self.ocp)
         self._linearise = _Buffered(_maybe_compiled(self._build_linearise(), self.options), self.ocp)
         N = self.ocp.N
         self._q_sqrt = np.sqrt(np.tile(np.asarray(spec.state_weights), N - 1))
         self._scaled = np.empty((NX * (N - 1), 1 + NU * N))
+        self._response = np.zeros((N + 1, NX, 1 + NU * N))
+        self._previous: tuple[FloatArray, FloatArray] | None = None
         self._r_diag = np.tile(np.asarray(spec.input_weights), N)
         self._u_min, self._u_max = np.tile(spec.input_min, N), np.tile(spec.input_max, N)
 
     def _build_linearise(self) -> ca.Function:
-        """(w, tension) -> (F, A, B) for every interval: F (13, N), A (13, 13 N), B (13, 4 N)."""
+        """(X (13, N), U (4, N), tension) -> (F, A, B) for every interval: F (13, N), A (13, 13 N), B (13, 4 N).
+
+        One stage function mapped over the horizon, not N inlined copies: the compiled loop stays in the
+        instruction cache between control steps (the unrolled version ran 40 % slower interleaved with
+        other work) and compiles in a second instead of tens.
+        """
         ocp = self.ocp
-        w, t = ca.SX.sym("w", ocp.nw), ca.SX.sym("tension_N")
-        stage = ocp.stage_linearisation()
-        parts = [stage(w[ocp.x_index[k]], w[ocp.u_index[k]], t) for k in range(ocp.N)]
+        x, u, t = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("tension_N")
+        f, a, b = ocp.stage_linearisation()(x, u, t)
         # Dense outputs: the numpy buffers below receive every entry, structural zeros included.
-        return ca.Function(f"rti_linearise_{ocp.N}", [w, t],
-                           [ca.densify(ca.horzcat(*[p[i] for p in parts])) for i in range(3)])
+        stage = ca.Function("rti_stage", [x, u, t], [ca.densify(f), ca.densify(a), ca.densify(b)])
+        X, U, T = ca.MX.sym("X", NX, ocp.N), ca.MX.sym("U", NU, ocp.N), ca.MX.sym("tension_N")
+        outs = stage.map(ocp.N)(X, U, T)
+        return ca.Function(f"rti_linearise_{ocp.N}", [X, U, T], list(outs))
 
     def solve(self, x_init: FloatArray, x_ref: npt.ArrayLike, tension_N: float, elapsed_s: float) -> NmpcResult:
         started = time.perf_counter()
         if (rejected := _rejected(self.ocp, x_init, started)) is not None:
             return rejected
-        refs = self.ocp.references(x_ref)
-        w = self._warm.guess(x_init, refs, tension_N, elapsed_s)
-        u_ref = self.ocp.w_reference(refs, tension_N)[self.ocp.u_index]
+        ocp = self.ocp
+        refs = ocp.references(x_ref)
+        u_ref = ocp.input_reference(refs, tension_N)
+        X, U = self._guess(x_init, refs, tension_N, elapsed_s)
         ok, status = True, "ok"
         for _ in range(self.options.sqp_iterations):
             with np.errstate(all="ignore"):  # a diverging linearisation is reported below, not warned about
-                step = self._sqp_step(w, x_init, refs, u_ref, tension_N)
+                step = self._sqp_step(X, U, x_init, refs, u_ref, tension_N)
             if step is None:
                 ok, status = False, "qp_failed"
                 break
-            w = step
-        result = _result(self.ocp, w, ok, status, self.options.sqp_iterations, started,
-                         self.ocp.cost(w, refs, tension_N, u_ref))
-        self._warm.w = w if result.ok else None
+            X, U = step
+        result = _checked(X, U, ok, status, self.options.sqp_iterations, started,
+                          ocp.trajectory_cost(X, U, refs, u_ref))
+        self._previous = (X, U) if result.ok else None
         return result
 
-    def _sqp_step(self, w: FloatArray, x_init: FloatArray, refs: FloatArray, u_ref: FloatArray,
-                  tension_N: float) -> FloatArray | None:
-        ocp, N = self.ocp, self.ocp.N
-        X, U = w[ocp.x_index], w[ocp.u_index]
-        F, A, B = self._linearise(w, tension_N)
-        gaps = F - X[1:]
-        response = _condense(A, B, gaps, x_init - X[0])
+    def _guess(self, x_init: FloatArray, refs: FloatArray, tension_N: float,
+               elapsed_s: float) -> tuple[FloatArray, FloatArray]:
+        if self._previous is None:
+            w = self.ocp.initial_guess(x_init, refs, tension_N)
+            return w[self.ocp.x_index], w[self.ocp.u_index]
+        return self.ocp.shift_trajectory(*self._previous, elapsed_s / self.ocp.spec.dt_s)
+
+    def _sqp_step(self, X: FloatArray, U: FloatArray, x_init: FloatArray, refs: FloatArray, u_ref: FloatArray,
+                  tension_N: float) -> tuple[FloatArray, FloatArray] | None:
+        N = self.ocp.N
+        F, A, B = self._linearise(X[:N], U, tension_N)
+        response = _condense(A, B, F - X[1:], x_init - X[0], self._response)
         H, g = self._dense_qp(response, X - refs, U - u_ref)
         du = U.ravel()
         qp = solve_box_qp(H, g, self._u_min - du, self._u_max - du)
         if not qp.ok:
             return None
-        out = w.copy()
-        out[ocp.x_index] = X + response[:, :, 0] + response[:, :, 1:] @ qp.x
-        out[ocp.u_index] = U + qp.x.reshape(N, NU)
-        return out
+        return X + response[:, :, 0] + response[:, :, 1:] @ qp.x, U + qp.x.reshape(N, NU)
 
     def _dense_qp(self, response: FloatArray, state_err: FloatArray,
                   input_err: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -202,7 +219,7 @@ class CondensedRti:
         return H, g
 
     def reset(self) -> None:
-        self._warm.w = None
+        self._previous = None
 
 
 class _Buffered:
@@ -214,40 +231,43 @@ class _Buffered:
 
     def __init__(self, function: ca.Function, ocp: Ocp) -> None:
         N = ocp.N
-        self._w: FloatArray = np.zeros(ocp.nw)
+        # CasADi reads and writes column-major: a (13, N) matrix is numpy's (N, 13), and the (13, 13 N)
+        # matrix [A_0 .. A_N-1] lands as the rows of each A_k^T.
+        self._X: FloatArray = np.zeros((N, NX))
+        self._U: FloatArray = np.zeros((N, NU))
         self._t: FloatArray = np.zeros(1)
-        # CasADi writes column-major: the (13, 13 N) matrix [A_0 .. A_N-1] lands as rows of A_k^T.
         self._F, self._At, self._Bt = np.zeros((N, NX)), np.zeros((N, NX, NX)), np.zeros((N, NU, NX))
         self._buffer, self._trigger = function.buffer()
         # CasADi's stub asks for a size; the binding takes it from the buffer itself.
-        for i, arr in enumerate((self._w, self._t)):
+        for i, arr in enumerate((self._X, self._U, self._t)):
             self._buffer.set_arg(i, arr.data)  # type: ignore[call-arg]
         for i, out in enumerate((self._F, self._At, self._Bt)):
             self._buffer.set_res(i, out.data)  # type: ignore[call-arg]
 
-    def __call__(self, w: FloatArray, tension_N: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """F_k (N, 13), A_k (N, 13, 13), B_k (N, 13, 4) at the stages of w."""
-        self._w[:] = w
+    def __call__(self, X: FloatArray, U: FloatArray, tension_N: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """F_k (N, 13), A_k (N, 13, 13), B_k (N, 13, 4) at the stages (x_k, u_k), k < N."""
+        self._X[:] = X
+        self._U[:] = U
         self._t[0] = tension_N
         self._trigger()
         return self._F.copy(), self._At.transpose(0, 2, 1).copy(), self._Bt.transpose(0, 2, 1).copy()
 
 
-def _condense(A: FloatArray, B: FloatArray, gaps: FloatArray, dx0: FloatArray) -> FloatArray:
-    """The states eliminated from dx_{k+1} = A_k dx_k + B_k du_k + gap_k: dx_k = R_k [1; du], shape (N+1, 13, 1+4N).
+def _condense(A: FloatArray, B: FloatArray, gaps: FloatArray, dx0: FloatArray, out: FloatArray) -> FloatArray:
+    """The states eliminated from dx_{k+1} = A_k dx_k + B_k du_k + gap_k: dx_k = R_k [1; du], into `out`.
 
-    Column 0 of R_k is the free response (du = 0), the rest is Gamma_k. Stage k depends only on the inputs
-    before k, so each stage is one product over the columns that can be non-zero.
+    `out` has shape (N+1, 13, 1+4N) and zeros wherever it was never written. Column 0 of R_k is the free
+    response (du = 0), the rest is Gamma_k. Stage k depends only on the inputs before k, so each stage is
+    one product over the columns that can be non-zero, and the ones beyond stay zero from call to call.
     """
     N = len(A)
-    response = np.zeros((N + 1, NX, 1 + NU * N))
-    response[0, :, 0] = dx0
+    out[0, :, 0] = dx0
     for k in range(N):
         cols = 1 + NU * k
-        response[k + 1, :, :cols] = A[k] @ response[k, :, :cols]
-        response[k + 1, :, 0] += gaps[k]
-        response[k + 1, :, cols : cols + NU] = B[k]
-    return response
+        np.matmul(A[k], out[k, :, :cols], out=out[k + 1, :, :cols])
+        out[k + 1, :, 0] += gaps[k]
+        out[k + 1, :, cols : cols + NU] = B[k]
+    return out
 
 
 class HpipmRti:

@@ -8,6 +8,7 @@ Parameters p = [x_init (13), x_ref for every stage (13 (N+1)), tension_N].
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -79,12 +80,13 @@ class Ocp:
         self.nw = NX * (self.N + 1) + NU * self.N
         self.np = NX + NX * (self.N + 1) + 1
         self.step = discrete_dynamics(spec.params, spec.dt_s, spec.rk4_substeps)
-        self.Q = np.diag(spec.state_weights)
-        self.R = np.diag(spec.input_weights)
+        self._q, self._r = np.asarray(spec.state_weights, dtype=float), np.asarray(spec.input_weights, dtype=float)
+        self.Q, self.R = np.diag(self._q), np.diag(self._r)
         self.P = spec.terminal_scale * self._terminal_weight()
         self.x_index = np.array([np.arange(NX) + k * (NX + NU) for k in range(self.N + 1)])
         self.u_index = np.array([np.arange(NU) + NX + k * (NX + NU) for k in range(self.N)])
         self.hessian = self._hessian()
+        self._stages_x, self._stages_u = np.arange(self.N + 1.0), np.arange(float(self.N))
         self.w_lb, self.w_ub = self._bounds()
 
     def _terminal_weight(self) -> FloatArray:
@@ -125,7 +127,9 @@ class Ocp:
         """A reference state, or one per stage, as an (N+1, 13) array."""
         ref = np.asarray(x_ref, dtype=float)
         if ref.shape == (NX,):
-            return np.broadcast_to(ref, (self.N + 1, NX)).copy()
+            out = np.empty((self.N + 1, NX))
+            out[:] = ref
+            return out
         if ref.shape != (self.N + 1, NX):
             raise ValueError(f"x_ref must have shape ({NX},) or ({self.N + 1}, {NX}), got {ref.shape}")
         return ref
@@ -137,9 +141,7 @@ class Ocp:
         """The stacked target of the cost: x_ref,k and u_hover at each stage's reference yaw."""
         w = np.empty(self.nw)
         w[self.x_index] = refs
-        u = np.broadcast_to(hover_input(self.spec.params, tension_N), (self.N, NU)).copy()
-        u[:, IU_YAW] = refs[: self.N, 8] / self.spec.params.gain_yaw
-        w[self.u_index] = u
+        w[self.u_index] = self.input_reference(refs, tension_N)
         return w
 
     def initial_guess(self, x_init: FloatArray, refs: FloatArray, tension_N: float) -> FloatArray:
@@ -150,6 +152,28 @@ class Ocp:
         u[IU_YAW] = x_init[8] / self.spec.params.gain_yaw
         w[self.u_index] = np.clip(u, self.spec.input_min, self.spec.input_max)
         return w
+
+    def input_reference(self, refs: FloatArray, tension_N: float) -> FloatArray:
+        """u_hover at each stage's reference yaw, shape (N, 4)."""
+        u = np.empty((self.N, NU))
+        u[:] = hover_input(self.spec.params, tension_N)
+        u[:, IU_YAW] = refs[: self.N, 8] / self.spec.params.gain_yaw
+        return u
+
+    def shift_trajectory(self, X: FloatArray, U: FloatArray, intervals: float) -> tuple[FloatArray, FloatArray]:
+        """(X, U) moved `intervals` (may be fractional) along the horizon; the tail repeats."""
+        if intervals <= 0.0:
+            return X.copy(), U.copy()
+        S_x, S_u = self._shift_matrices(round(intervals, 9))
+        return S_x @ X, S_u @ U
+
+    @functools.lru_cache(maxsize=8)  # noqa: B019 - one Ocp per controller, alive as long as it is
+    def _shift_matrices(self, intervals: float) -> tuple[FloatArray, FloatArray]:
+        """Linear interpolation along the stages as matrices: a control loop shifts by the same amount each
+        step, so the interpolation is two small products instead of a dozen array operations."""
+        eye_x, eye_u = np.eye(self.N + 1), np.eye(self.N)
+        return (_interp_rows(eye_x, np.minimum(self._stages_x + intervals, self.N)),
+                _interp_rows(eye_u, np.minimum(self._stages_u + intervals, self.N - 1)))
 
     def shifted(self, w: FloatArray, intervals: float) -> FloatArray:
         """The previous solution moved `intervals` (may be fractional) along the horizon; the tail repeats."""
@@ -191,13 +215,14 @@ class Ocp:
         f = self.step(x, u, t)
         return ca.Function("stage_linearisation", [x, u, t], [f, ca.jacobian(f, x), ca.jacobian(f, u)])
 
-    def cost(self, w: FloatArray, refs: FloatArray, tension_N: float, u_ref: FloatArray | None = None) -> float:
-        """The objective of Eq. 14 at w (dynamics not checked); u_ref (N, 4) when the caller has it."""
-        if u_ref is None:
-            u_ref = self.w_reference(refs, tension_N)[self.u_index]
-        dx, du = w[self.x_index] - refs, w[self.u_index] - u_ref
-        q, r = np.asarray(self.spec.state_weights), np.asarray(self.spec.input_weights)
-        stage = float(np.sum(q * dx[:-1] ** 2) + np.sum(r * du**2))
+    def cost(self, w: FloatArray, refs: FloatArray, tension_N: float) -> float:
+        """The objective of Eq. 14 at w (dynamics not checked)."""
+        return self.trajectory_cost(w[self.x_index], w[self.u_index], refs, self.input_reference(refs, tension_N))
+
+    def trajectory_cost(self, X: FloatArray, U: FloatArray, refs: FloatArray, u_ref: FloatArray) -> float:
+        """The objective of Eq. 14 along states X (N+1, 13) and inputs U (N, 4)."""
+        dx, du = X - refs, U - u_ref
+        stage = float(np.sum(self._q * dx[:-1] ** 2) + np.sum(self._r * du**2))
         return 0.5 * (stage + float(dx[-1] @ self.P @ dx[-1]))
 
     def stage_cost(self, x: FloatArray, u: FloatArray, x_ref: FloatArray, tension_N: float) -> float:

@@ -14,7 +14,7 @@ from cableflight.control.nmpc import Nmpc
 from cableflight.sim.feedback import CableFeedback, FeedbackModel
 from cableflight.sim.plant import Plant
 
-__all__ = ["ClosedLoopRun", "Waypoint", "fly"]
+__all__ = ["ClosedLoop", "ClosedLoopRun", "Waypoint", "fly"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -48,40 +48,63 @@ class ClosedLoopRun:
         return np.asarray(np.degrees(np.hypot(x[:, 9], x[:, 10])))
 
 
-def fly(controller: Nmpc, plant: Plant, waypoints: list[Waypoint], duration_s: float, control_period_s: float,
-        feedback: FeedbackModel, seed: int = 0, tension_from_load_cell: bool = True) -> ClosedLoopRun:
-    """Run the loop for duration_s: measure, solve, apply u (the previous one when a solve fails)."""
-    run = ClosedLoopRun()
-    sensor = CableFeedback(feedback, seed)
-    index, t, u_prev = 0, 0.0, None
-    steps = round(duration_s / control_period_s)
-    for step in range(steps):
+class ClosedLoop:
+    """One controller flying one plant, advanced a control step at a time (so several can run interleaved)."""
+
+    def __init__(self, controller: Nmpc, plant: Plant, waypoints: list[Waypoint], control_period_s: float,
+                 feedback: FeedbackModel, seed: int = 0, tension_from_load_cell: bool = True) -> None:
+        self.controller, self.plant, self.waypoints = controller, plant, waypoints
+        self.control_period_s = control_period_s
+        self.tension_from_load_cell = tension_from_load_cell
+        self.run = ClosedLoopRun()
+        self._sensor = CableFeedback(feedback, seed)
+        self._index, self._t, self._steps = 0, 0.0, 0
+        self._u_prev: FloatArray | None = None
+
+    def step(self) -> None:
+        """Measure, solve, apply u (the previous one when a solve fails), advance the plant one period."""
+        plant, run = self.plant, self.run
         truth = plant.state.model_state()
-        sensor.observe(t, truth[9:])
+        self._sensor.observe(self._t, truth[9:])
         measured = truth.copy()
-        measured[9:] = sensor.latest(t)
-        wp = waypoints[index]
+        measured[9:] = self._sensor.latest(self._t)
+        wp = self.waypoints[self._index]
         ref = hover_state(wp.position_m, wp.yaw_rad)
-        tension = plant.tension_N if tension_from_load_cell else plant.params.load_mass_kg * plant.params.gravity_m_s2
-        result = controller.solve(measured, ref, tension, control_period_s if step else 0.0)
+        p = plant.params
+        tension = plant.tension_N if self.tension_from_load_cell else p.load_mass_kg * p.gravity_m_s2
+        result = self.controller.solve(measured, ref, tension, self.control_period_s if self._steps else 0.0)
         if result.ok:
-            u_prev = result.u
+            self._u_prev = result.u
         else:
             run.failures += 1
-        u = u_prev if u_prev is not None else np.array([0.0, 0.0, wp.yaw_rad, 0.0])
-        run.cost += controller.ocp.stage_cost(truth, u, ref, tension) * control_period_s
-        for name, value in (("t_s", t), ("states", truth), ("inputs", u), ("solve_times_s", result.solve_time_s),
-                            ("waypoint_index", index)):
-            getattr(run, name).append(value)
-        if _reached(truth, wp):
-            if index == len(waypoints) - 1:
-                if run.reached_all_s is None:
-                    run.reached_all_s = t
-            else:
-                index += 1
-        plant.advance(u, control_period_s)
-        t += control_period_s
-    return run
+        u = self._u_prev if self._u_prev is not None else np.array([0.0, 0.0, wp.yaw_rad, 0.0])
+        run.cost += self.controller.ocp.stage_cost(truth, u, ref, tension) * self.control_period_s
+        run.t_s.append(self._t)
+        run.states.append(truth)
+        run.inputs.append(u)
+        run.solve_times_s.append(result.solve_time_s)
+        run.waypoint_index.append(self._index)
+        self._advance_waypoint(truth, wp)
+        plant.advance(u, self.control_period_s)
+        self._t += self.control_period_s
+        self._steps += 1
+
+    def _advance_waypoint(self, truth: FloatArray, wp: Waypoint) -> None:
+        if not _reached(truth, wp):
+            return
+        if self._index < len(self.waypoints) - 1:
+            self._index += 1
+        elif self.run.reached_all_s is None:
+            self.run.reached_all_s = self._t
+
+
+def fly(controller: Nmpc, plant: Plant, waypoints: list[Waypoint], duration_s: float, control_period_s: float,
+        feedback: FeedbackModel, seed: int = 0, tension_from_load_cell: bool = True) -> ClosedLoopRun:
+    """Run one closed loop for duration_s and return what happened."""
+    loop = ClosedLoop(controller, plant, waypoints, control_period_s, feedback, seed, tension_from_load_cell)
+    for _ in range(round(duration_s / control_period_s)):
+        loop.step()
+    return loop.run
 
 
 def _reached(x: FloatArray, wp: Waypoint) -> bool:

@@ -40,6 +40,8 @@ FEEDBACK_MODELS = {
     "event": FeedbackModel("event", 200.0, 0.005, np.radians(1.5), 0.10, np.radians(12.0), 0.05),
     "frame": FeedbackModel("frame", 30.0, 0.033, np.radians(1.5), 0.0, 0.0, 0.0, rate_from_last=4),
     "none": FeedbackModel("none", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    # The true state at every control step, for comparing solvers rather than sensors.
+    "truth": FeedbackModel("truth", 1000.0, 0.0, 0.0, 0.0, 0.0, 0.0),
 }
 
 
