@@ -1,6 +1,7 @@
 """Dense strictly convex QP with box constraints, min 1/2 x'Hx + g'x s.t. lb <= x <= ub.
 
-Primal-dual active set (Hintermueller, Ito, Kunisch 2002): guess which bounds are active from
+First the unconstrained minimiser: inside the box, it is the answer (one Cholesky solve). Otherwise a
+primal-dual active set (Hintermueller, Ito, Kunisch 2002): guess which bounds are active from
 x - c (Hx + g), solve the free block exactly, repeat until the guess repeats; then the KKT conditions
 hold exactly. Started from x = 0, which in RTI is the previous solution (shifted), so the guess is
 usually right at once: one or two Cholesky solves per control step. PDAS can cycle on hard problems,
@@ -9,6 +10,7 @@ so after `max_iter` guesses it hands over to OSQP, which always converges.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,13 +35,17 @@ class BoxQpResult:
 def solve_box_qp(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, max_iter: int = 15) -> BoxQpResult:
     """The minimiser of 1/2 x'Hx + g'x on the box [lb, ub] (H symmetric positive definite, lb <= ub)."""
     n = len(g)
-    if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+    if not math.isfinite(float(H.sum()) + float(g.sum())):
         return BoxQpResult(np.full(n, np.nan), False, 0, "non_finite")
+    unconstrained = _cholesky_solve(H.copy(), -g)
+    if unconstrained is not None and np.all(unconstrained > lb) and np.all(unconstrained < ub):
+        # The common case in a control loop at cruise: no bound binds, one Cholesky solve is the answer.
+        return BoxQpResult(unconstrained, True, 1, "unconstrained")
     scale = 1.0 / np.diag(H)
     x = np.clip(np.zeros(n), lb, ub)
     lower = upper = np.zeros(n, dtype=bool)
     for iteration in range(1, max_iter + 1):
-        trial = x - scale * (H @ x + g)
+        trial = x - scale * (H @ x + g) if iteration > 1 or np.any(x) else -scale * g
         new_lower, new_upper = trial <= lb, trial >= ub
         if iteration > 1 and np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
             return BoxQpResult(x, True, iteration - 1, "pdas")

@@ -138,7 +138,11 @@ class CondensedRti:
         N = self.ocp.N
         self._q_sqrt = np.sqrt(np.tile(np.asarray(spec.state_weights), N - 1))
         self._scaled = np.empty((NX * (N - 1), 1 + NU * N))
-        self._response = np.zeros((N + 1, NX, 1 + NU * N))
+        self._condense = _Condenser(N)
+        self._product = np.empty((1 + NU * N, 1 + NU * N))
+        self._last_P = np.empty((1 + NU * N, NX))
+        self._H = np.empty((NU * N, NU * N))
+        self._diagonal = np.diag_indices(NU * N)
         self._previous: tuple[FloatArray, FloatArray] | None = None
         self._r_diag = np.tile(np.asarray(spec.input_weights), N)
         self._u_min, self._u_max = np.tile(spec.input_min, N), np.tile(spec.input_max, N)
@@ -191,7 +195,7 @@ class CondensedRti:
                   tension_N: float) -> tuple[FloatArray, FloatArray] | None:
         N = self.ocp.N
         F, A, B = self._linearise(X[:N], U, tension_N)
-        response = _condense(A, B, F - X[1:], x_init - X[0], self._response)
+        response = self._condense(A, B, F - X[1:], x_init - X[0])
         H, g = self._dense_qp(response, X - refs, U - u_ref)
         du = U.ravel()
         qp = solve_box_qp(H, g, self._u_min - du, self._u_max - du)
@@ -208,12 +212,16 @@ class CondensedRti:
         measured no faster.
         """
         N, P = self.ocp.N, self.ocp.P
-        weighted = np.multiply(response[1:N].reshape(-1, 1 + NU * N), self._q_sqrt[:, None], out=self._scaled)
-        product = weighted.T @ weighted
+        # Persistent buffers: reusing memory that is still in cache beat fresh arrays by ~20 % when the
+        # step runs between other work (the daemon's case).
+        weighted = self._scaled
+        np.multiply(response[1:N], self._q_sqrt.reshape(N - 1, NX, 1), out=weighted.reshape(N - 1, NX, -1))
+        product = np.matmul(weighted.T, weighted, out=self._product)
         last = response[N]
-        last_P = last.T @ P
-        H = product[1:, 1:] + last_P[1:] @ last[:, 1:]
-        H[np.diag_indices_from(H)] += self._r_diag
+        last_P = np.matmul(last.T, P, out=self._last_P)
+        H = np.matmul(last_P[1:], last[:, 1:], out=self._H)
+        H += product[1:, 1:]
+        H[self._diagonal] += self._r_diag
         g = (product[1:, 0] + weighted[:, 1:].T @ (self._q_sqrt * state_err[1:N].ravel())
              + last_P[1:] @ (last[:, 0] + state_err[N]) + self._r_diag * input_err.ravel())
         return H, g
@@ -253,21 +261,35 @@ class _Buffered:
         return self._F.copy(), self._At.transpose(0, 2, 1).copy(), self._Bt.transpose(0, 2, 1).copy()
 
 
-def _condense(A: FloatArray, B: FloatArray, gaps: FloatArray, dx0: FloatArray, out: FloatArray) -> FloatArray:
-    """The states eliminated from dx_{k+1} = A_k dx_k + B_k du_k + gap_k: dx_k = R_k [1; du], into `out`.
+class _Condenser:
+    """The states eliminated from dx_{k+1} = A_k dx_k + B_k du_k + gap_k: dx_k = R_k [1; du].
 
-    `out` has shape (N+1, 13, 1+4N) and zeros wherever it was never written. Column 0 of R_k is the free
-    response (du = 0), the rest is Gamma_k. Stage k depends only on the inputs before k, so each stage is
-    one product over the columns that can be non-zero, and the ones beyond stay zero from call to call.
+    R_k (13, 1+4N): column 0 is the free response (du = 0), the rest is Gamma_k. The gap rides in an
+    augmented 14th state that is always 1 in column 0, so each stage is one product over the columns
+    that can be non-zero (stage k depends only on the inputs before k); all B_k blocks are placed in one
+    scatter, and entries never written stay zero from call to call.
     """
-    N = len(A)
-    out[0, :, 0] = dx0
-    for k in range(N):
-        cols = 1 + NU * k
-        np.matmul(A[k], out[k, :, :cols], out=out[k + 1, :, :cols])
-        out[k + 1, :, 0] += gaps[k]
-        out[k + 1, :, cols : cols + NU] = B[k]
-    return out
+
+    def __init__(self, N: int) -> None:
+        self.N = N
+        self._aug = np.zeros((N, NX + 1, NX + 1))
+        self._aug[:, NX, NX] = 1.0
+        self._out = np.zeros((N + 1, NX + 1, 1 + NU * N))
+        self._out[:, NX, 0] = 1.0
+        k = np.arange(N)
+        self._b_index = (k[:, None, None] + 1, np.arange(NX)[None, :, None], 1 + NU * k[:, None, None] + np.arange(NU))
+
+    def __call__(self, A: FloatArray, B: FloatArray, gaps: FloatArray, dx0: FloatArray) -> FloatArray:
+        """R_k for k = 0..N, shape (N+1, 13, 1+4N), a view valid until the next call."""
+        aug, out = self._aug, self._out
+        aug[:, :NX, :NX] = A
+        aug[:, :NX, NX] = gaps
+        out[0, :NX, 0] = dx0
+        out[self._b_index] = B
+        for k in range(self.N):
+            cols = 1 + NU * k
+            np.matmul(aug[k], out[k, :, :cols], out=out[k + 1, :, :cols])
+        return out[:, :NX, :]
 
 
 class HpipmRti:

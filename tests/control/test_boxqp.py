@@ -37,7 +37,7 @@ def test_unconstrained_minimum_inside_the_box_is_returned_exactly() -> None:
     g = np.array([-1.0, 0.2])
     result = solve_box_qp(H, g, np.full(2, -10.0), np.full(2, 10.0))
     np.testing.assert_allclose(result.x, np.linalg.solve(H, -g), atol=1e-14)
-    assert result.method == "pdas" and result.iterations == 1
+    assert result.method == "unconstrained" and result.iterations == 1
 
 
 def test_non_finite_or_indefinite_problems_fail_instead_of_answering() -> None:
