@@ -24,6 +24,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -80,13 +81,16 @@ def acados_peer(horizons: list[int], duration_s: float) -> dict[str, dict[str, f
     try:
         python = subprocess.run([sys.executable, str(script), "--venv-python"], check=True, capture_output=True,
                                 text=True, timeout=1800).stdout.strip()
-        out = subprocess.run([python, str(script), "--horizons", *map(str, horizons), "--duration", str(duration_s)],
-                             check=True, capture_output=True, text=True, timeout=3600, cwd=ROOT)
-    except (OSError, subprocess.SubprocessError) as exc:
-        detail = getattr(exc, "stderr", "") or ""
-        print(f"acados peer not run: {exc} {detail.strip().splitlines()[-1:] if detail else ''}", file=sys.stderr)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp, "acados.json")
+            # acados and its build print to stdout, so the numbers come back through a file.
+            subprocess.run([python, str(script), "--horizons", *map(str, horizons), "--duration", str(duration_s),
+                            "--out", str(out)], check=True, capture_output=True, text=True, timeout=3600, cwd=ROOT)
+            result: dict[str, dict[str, float]] = json.loads(out.read_text())
+    except (OSError, subprocess.SubprocessError, ValueError) as exc:
+        detail = (getattr(exc, "stderr", "") or "").strip().splitlines()[-1:]
+        print(f"acados peer not run: {exc} {detail}", file=sys.stderr)
         return None
-    result: dict[str, dict[str, float]] = json.loads(out.stdout)
     return result
 
 
@@ -121,6 +125,10 @@ def main() -> int:
     if not args.no_acados and (peer := acados_peer(args.horizons, args.duration)) is not None:
         results["acados"] = {int(n): r for n, r in peer.items()}
     text = table(results, args.horizons)
+    if "acados" in results:
+        inner = ", ".join(f"N = {n}: median {r['solver_median_ms']:.3f} ms, p99 {r['solver_p99_ms']:.3f} ms"
+                          for n, r in results["acados"].items())
+        text += f"\nacados's own solve time (time_tot, without the Python calls around it): {inner}.\n"
     print(text)
     if args.json:
         args.json.write_text(json.dumps({b: {str(n): r for n, r in per.items()} for b, per in results.items()},
