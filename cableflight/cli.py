@@ -68,13 +68,23 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, default=Path("cableflight-demo"), metavar="DIR")
     demo.add_argument("--duration", type=_positive_float, default=4.0, metavar="S")
     demo.add_argument("--seed", type=_seed, default=1, metavar="K")
+
+    study = sub.add_parser("study", help="closed-loop studies against the simulated plant")
+    studies = study.add_subparsers(dest="study", required=True, parser_class=_Parser)
+    feedback = studies.add_parser("feedback", help="Fig. 8: event vs 30 FPS frame vs no cable feedback")
+    feedback.add_argument("--config", type=Path, metavar="CONFIG", help="default: built-in, 3.8 m cable")
+    feedback.add_argument("--seed", type=_seed, default=1, metavar="K", help="wind gusts and sensor noise")
+    feedback.add_argument("--duration", type=_positive_float, default=45.0, metavar="S", help="seconds per flight")
+    feedback.add_argument("--json", type=Path, metavar="FILE")
+    feedback.add_argument("--plot", type=Path, metavar="FIG.png")
     return parser
 
 
 def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
     from cableflight import commands
 
-    return {"simulate-events": commands.simulate_events, "estimate": commands.estimate, "demo": commands.demo}
+    return {"simulate-events": commands.simulate_events, "estimate": commands.estimate, "demo": commands.demo,
+            "study": commands.study_feedback}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -30,7 +30,7 @@ from cableflight.events.types import Recording
 from cableflight.logs import get_logger
 from cableflight.tables import read_table, write_table
 
-__all__ = ["EstimateRun", "demo", "estimate", "run_estimate", "simulate_events"]
+__all__ = ["EstimateRun", "demo", "estimate", "run_estimate", "simulate_events", "study_feedback"]
 
 log = get_logger("cableflight.cli")
 
@@ -170,6 +170,30 @@ def demo(args: argparse.Namespace) -> int:
             rows.append((f"{name} (seed {args.seed})", run.accuracy))
     print(format_accuracy(rows))
     print(f"\nfiles: {args.out}/{{indoor,outdoor}}/ (events, truth, estimate.csv, report.json, estimate.png)")
+    return 0
+
+
+def study_feedback(args: argparse.Namespace) -> int:
+    """cableflight study feedback: Fig. 8's comparison of cable feedback pipelines, in simulation."""
+    from cableflight.sim.study import feedback_study, plot_feedback_study
+
+    config = load_config(args.config) if args.config else Config()
+    if args.config is None:
+        # The paper's outdoor flight: a 3.8 m cable.
+        config = config.model_copy(update={"cable": config.cable.model_copy(update={"length_m": 3.8})})
+    log.info("study_feedback", seed=args.seed, duration_s=args.duration, cable_length_m=config.cable.length_m)
+    arms = feedback_study(config, seed=args.seed, duration_s=args.duration)
+    print(f"{'feedback':<10}{'max swing':>12}{'rms swing':>12}{'mission time':>15}")
+    print(f"{'':<10}{'deg':>12}{'deg':>12}{'s':>15}")
+    for name, arm in arms.items():
+        done = f"{arm.mission_time_s:.1f}" if arm.mission_time_s is not None else "not done"
+        print(f"{name:<10}{arm.max_swing_deg:>12.1f}{arm.rms_swing_deg:>12.1f}{done:>15}")
+    ratio = arms["event"].max_swing_deg / arms["frame"].max_swing_deg
+    print(f"\nmax swing, event / frame: {ratio:.2f} (the paper: 14.13 / 21.95 = 0.64)")
+    if args.json:
+        args.json.write_text(json.dumps({name: arm.summary() for name, arm in arms.items()}, indent=2) + "\n")
+    if args.plot:
+        plot_feedback_study(arms, str(args.plot))
     return 0
 
 

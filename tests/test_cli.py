@@ -117,3 +117,28 @@ def test_unwritable_output_is_one_line(recording: Path, tmp_path: Path, capsys: 
     assert main(["simulate-events", "--duration", "0.05", "--out", str(blocker / "sub")]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("cableflight: error: ") and "Traceback" not in err and "\n" not in err
+
+
+def test_study_feedback_prints_writes_json_and_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out, fig = tmp_path / "study.json", tmp_path / "fig8.png"
+    assert main(["study", "feedback", "--duration", "6", "--json", str(out), "--plot", str(fig)]) == 0
+    printed = capsys.readouterr().out
+    assert "max swing, event / frame" in printed
+    result = json.loads(out.read_text())
+    assert set(result) == {"event", "frame", "none"}
+    assert set(result["event"]) == {"max_swing_deg", "rms_swing_deg", "mission_time_s"}
+    # Without cable feedback the first leg already swings far more than with either pipeline.
+    assert result["none"]["max_swing_deg"] > 1.2 * max(result["event"]["max_swing_deg"],
+                                                       result["frame"]["max_swing_deg"])
+    assert fig.stat().st_size > 10_000
+
+
+def test_study_feedback_bad_config_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "c.toml"
+    bad.write_text('[nmpc]\nbackend = "acado"\n')
+    assert main(["study", "feedback", "--config", str(bad)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("cableflight: error:") and "[nmpc] backend" in err and "\n" not in err
+    with pytest.raises(SystemExit) as caught:
+        main(["study", "frames"])
+    assert caught.value.code == 2
