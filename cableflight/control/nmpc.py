@@ -91,8 +91,9 @@ _MAX_PREDICTED_CABLE_ANGLE_RAD = np.radians(80.0)
 def _checked(states: FloatArray, inputs: FloatArray, ok: bool, status: str, iterations: int, started: float,
              cost: float) -> NmpcResult:
     """The result, failed if the trajectory is not finite or has left the model's domain."""
-    # One sum tells both: NaN and inf propagate (a finite trajectory whose sum overflows has diverged anyway).
-    if ok and not math.isfinite(float(states.sum()) + float(inputs.sum())):
+    # One sum tells: NaN and inf propagate (a finite trajectory whose sum overflows has diverged anyway), and
+    # the states are computed from the inputs, so a non-finite input shows in them.
+    if ok and not math.isfinite(float(states.sum())):
         ok, status = False, "non_finite"
     elif ok and float(np.abs(states[:, 9:11]).max()) > _MAX_PREDICTED_CABLE_ANGLE_RAD:
         ok, status = False, "diverged"
@@ -101,6 +102,8 @@ def _checked(states: FloatArray, inputs: FloatArray, ok: bool, status: str, iter
 
 
 def _result(ocp: Ocp, w: FloatArray, ok: bool, status: str, iterations: int, started: float, cost: float) -> NmpcResult:
+    if ok and not math.isfinite(float(w.sum())):  # a solver's states and inputs are separate unknowns
+        ok, status = False, "non_finite"
     return _checked(w[ocp.x_index], w[ocp.u_index], ok, status, iterations, started, cost)
 
 
@@ -196,24 +199,26 @@ class CondensedRti:
         N = self.ocp.N
         F, A, B = self._linearise(X[:N], U, tension_N)
         response = self._condense(A, B, F - X[1:], x_init - X[0])
-        H, g = self._dense_qp(response, X - refs, U - u_ref)
+        # Column 0 becomes the state error along the free response, x_k + dx_k(du = 0) - x_ref,k: then one
+        # product below gives the Hessian and the stage gradient together.
+        response[:, :, 0] += X - refs
+        H, g = self._dense_qp(response, U - u_ref)
         du = U.ravel()
         qp = solve_box_qp(H, g, self._u_min - du, self._u_max - du)
         if not qp.ok:
             return None
-        return X + response[:, :, 0] + response[:, :, 1:] @ qp.x, U + qp.x.reshape(N, NU)
+        return refs + response[:, :, 0] + response[:, :, 1:] @ qp.x, U + qp.x.reshape(N, NU)
 
-    def _dense_qp(self, response: FloatArray, state_err: FloatArray,
-                  input_err: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """H = Gamma' Qbar Gamma + Rbar and g = Gamma' Qbar (free + e) + Rbar f; stage 0 is pinned, so skipped.
+    def _dense_qp(self, response: FloatArray, input_err: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """H = Gamma' Qbar Gamma + Rbar and g = Gamma' Qbar e + Rbar f, with e (column 0 of `response`) the
+        state error along the free response; stage 0 is pinned, so skipped.
 
-        One product of the weighted [free, Gamma] with itself gives Gamma'QGamma and Gamma'Q free together;
-        it dominates the step (247 x 81 x 81 at N = 20). dsyrk's upper triangle plus the symmetrising copy
-        measured no faster.
+        One product of the weighted [e, Gamma] with itself gives Gamma'QGamma and Gamma'Qe together; it
+        dominates the step (247 x 81 x 81 at N = 20). dsyrk's upper triangle plus the symmetrising copy
+        measured no faster. Persistent buffers: reusing memory still in cache beat fresh arrays by ~20 %
+        when the step runs between other work (the daemon's case).
         """
         N, P = self.ocp.N, self.ocp.P
-        # Persistent buffers: reusing memory that is still in cache beat fresh arrays by ~20 % when the
-        # step runs between other work (the daemon's case).
         weighted = self._scaled
         np.multiply(response[1:N], self._q_sqrt.reshape(N - 1, NX, 1), out=weighted.reshape(N - 1, NX, -1))
         product = np.matmul(weighted.T, weighted, out=self._product)
@@ -222,8 +227,7 @@ class CondensedRti:
         H = np.matmul(last_P[1:], last[:, 1:], out=self._H)
         H += product[1:, 1:]
         H[self._diagonal] += self._r_diag
-        g = (product[1:, 0] + weighted[:, 1:].T @ (self._q_sqrt * state_err[1:N].ravel())
-             + last_P[1:] @ (last[:, 0] + state_err[N]) + self._r_diag * input_err.ravel())
+        g = product[1:, 0] + last_P[1:, :] @ last[:, 0] + self._r_diag * input_err.ravel()
         return H, g
 
     def reset(self) -> None:
@@ -253,12 +257,13 @@ class _Buffered:
             self._buffer.set_res(i, out.data)  # type: ignore[call-arg]
 
     def __call__(self, X: FloatArray, U: FloatArray, tension_N: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """F_k (N, 13), A_k (N, 13, 13), B_k (N, 13, 4) at the stages (x_k, u_k), k < N."""
+        """F_k (N, 13), A_k (N, 13, 13), B_k (N, 13, 4) at the stages (x_k, u_k), k < N: views into the
+        buffers, valid until the next call (the condensing copies them where it needs them)."""
         self._X[:] = X
         self._U[:] = U
         self._t[0] = tension_N
         self._trigger()
-        return self._F.copy(), self._At.transpose(0, 2, 1).copy(), self._Bt.transpose(0, 2, 1).copy()
+        return self._F, self._At.transpose(0, 2, 1), self._Bt.transpose(0, 2, 1)
 
 
 class _Condenser:
