@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
+
 import pytest
 
 from cableflight.sim.scenes import SimulatedScene, make_scene, simulate
@@ -17,3 +20,15 @@ def indoor_scene() -> SimulatedScene:
 def outdoor_scene() -> SimulatedScene:
     """2 s of outdoor flight (seed 12) over textured ground, about 1.6 million events/s."""
     return simulate(make_scene("outdoor", 12), 2.0, 12)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Compiled solver functions go to a temporary cache, not the user's ~/.cache."""
+    old = os.environ.get("CABLEFLIGHT_CACHE")
+    os.environ["CABLEFLIGHT_CACHE"] = str(tmp_path_factory.mktemp("cache"))
+    yield
+    if old is None:
+        del os.environ["CABLEFLIGHT_CACHE"]
+    else:
+        os.environ["CABLEFLIGHT_CACHE"] = old

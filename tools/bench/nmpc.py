@@ -129,6 +129,9 @@ def main() -> int:
         inner = ", ".join(f"N = {n}: median {r['solver_median_ms']:.3f} ms, p99 {r['solver_p99_ms']:.3f} ms"
                           for n, r in results["acados"].items())
         text += f"\nacados's own solve time (time_tot, without the Python calls around it): {inner}.\n"
+        ratios = ", ".join(f"N = {n}: {results['rti'][n]['median_ms'] / r['solver_median_ms']:.1f}x"
+                           for n, r in results["acados"].items() if n in results["rti"])
+        text += f"rti's median over acados's C solve median (the factor left to chase): {ratios}.\n"
     print(text)
     if args.json:
         args.json.write_text(json.dumps({b: {str(n): r for n, r in per.items()} for b, per in results.items()},
