@@ -1,0 +1,1 @@
+"""Missions: files and their validation, the flight's states and failsafes."""
