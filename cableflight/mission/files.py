@@ -92,7 +92,8 @@ def _plan_item(raw: Any, seq: int, source: str) -> MissionItem:
         command, frame = int(raw["command"]), int(raw["frame"])
     except (KeyError, TypeError, ValueError):
         raise MissionError(f"{where}: command, frame and params must be numbers") from None
-    return MissionItem(seq, frame, command, *values, autocontinue=bool(raw.get("autoContinue", True)))
+    p1, p2, p3, p4, x, y, z = values
+    return MissionItem(seq, frame, command, p1, p2, p3, p4, x, y, z, autocontinue=bool(raw.get("autoContinue", True)))
 
 
 def _plan_fence(raw: Any, source: str) -> Fence:
@@ -101,10 +102,11 @@ def _plan_fence(raw: Any, source: str) -> Fence:
     try:
         polygons = tuple(tuple((float(p[0]), float(p[1])) for p in poly["polygon"])
                          for poly in raw.get("polygons", []) if poly.get("inclusion", True))
-        circles = tuple(((float(c["circle"]["center"][0]), float(c["circle"]["center"][1])), float(c["circle"]["radius"]))
-                        for c in raw.get("circles", []) if c.get("inclusion", True))
+        circles = tuple(((float(c["circle"]["center"][0]), float(c["circle"]["center"][1])),
+                         float(c["circle"]["radius"])) for c in raw.get("circles", []) if c.get("inclusion", True))
     except (KeyError, TypeError, ValueError, IndexError):
-        raise MissionError(f"{source}: geoFence: polygons need [[lat, lon], ...], circles a center and radius") from None
+        raise MissionError(f"{source}: geoFence: polygons need [[lat, lon], ...], circles a center and a radius"
+                           ) from None
     if any(len(poly) < 3 for poly in polygons):
         raise MissionError(f"{source}: geoFence: a polygon needs at least 3 vertices")
     return Fence(polygons, circles)

@@ -97,6 +97,10 @@ class Plant:
     state: PlantState
     seed: int = 0
     t_s: float = 0.0
+    # Raw throttle (fraction, hover at hover_throttle) in place of the climb-rate loop: ArduCopter's
+    # GUID_OPTIONS "SetAttitudeTarget_ThrustAsThrust". None: the climb-rate loop flies.
+    throttle: float | None = None
+    hover_throttle: float = 0.35
     tension_N: float = field(init=False)
     _gust: FloatArray = field(init=False)
     _rng: np.random.Generator = field(init=False)
@@ -167,8 +171,11 @@ class Plant:
         g, m, m_L, length = p.gravity_m_s2, p.mass_kg, p.load_mass_kg, p.cable_length_m
         roll, pitch, yaw = s.attitude_rad
         R = rotation_zyx(roll, pitch, yaw)
-        thrust_N = p.compensated_mass_kg * (g + (p.gain_z * u[3] - s.velocity_m_s[2]) / p.tau_z_s) / (
-            np.cos(pitch) * np.cos(roll))
+        if self.throttle is None:
+            thrust_N = p.compensated_mass_kg * (g + (p.gain_z * u[3] - s.velocity_m_s[2]) / p.tau_z_s) / (
+                np.cos(pitch) * np.cos(roll))
+        else:
+            thrust_N = self.throttle / self.hover_throttle * p.compensated_mass_kg * g
         a_thrust = max(thrust_N, 0.0) / m * R[:, 2]
         v_rel = s.velocity_m_s - wind
         drag_vehicle = -p.vehicle_drag_N_s2_m2 * np.linalg.norm(v_rel) * v_rel

@@ -1,0 +1,103 @@
+"""SET_ATTITUDE_TARGET from the controller's (roll, pitch, yaw, climb rate), as ArduCopter's GUIDED takes it.
+
+The attitude goes out as a unit quaternion of FRD in NED, body rates ignored (all three: ArduCopter takes
+all or none), the climb rate as the thrust field scaled by the vehicle's WPNAV_SPEED_UP / WPNAV_SPEED_DN
+(read from it), or as raw thrust when GUID_OPTIONS bit 3 is set. Sends are rate-limited (default 100 Hz):
+a target arriving sooner replaces the pending one and goes out when the interval is up, so the newest
+target always wins and none waits longer than one interval. Latency (submit to queued) and the jitter of
+the send intervals are measured.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from cableflight.mavlink.ardupilot import ATTITUDE_TARGET_MASK, thrust_from_climb_rate
+from cableflight.mavlink.link import MavLink
+from cableflight.mavlink.ned import quaternion_ned_frd_from_enu_flu
+
+__all__ = ["AttitudeTarget", "AttitudeTargetSender", "ThrustMapping"]
+
+MAX_TILT_RAD = math.radians(45.0)  # never ask beyond this, whatever the controller says
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeTarget:
+    """What the controller wants, in the project's frames: FLU attitude in ENU, climb rate up positive."""
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    climb_m_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class ThrustMapping:
+    """How the thrust field is read: climb rate scaled by WPNAV_SPEED_UP/DN (cm/s), or raw thrust."""
+
+    speed_up_cm_s: float = 250.0
+    speed_dn_cm_s: float = 150.0
+    thrust_as_thrust: bool = False
+
+    def thrust(self, climb_m_s: float) -> float:
+        if self.thrust_as_thrust:
+            return float(np.clip(climb_m_s, -1.0, 1.0))  # the caller then sends a thrust, not a climb rate
+        return thrust_from_climb_rate(climb_m_s, self.speed_up_cm_s, self.speed_dn_cm_s)
+
+
+class AttitudeTargetSender:
+    """Rate-limited SET_ATTITUDE_TARGET over a link; `submit` never blocks, `run` is the sending task."""
+
+    def __init__(self, link: MavLink, mapping: ThrustMapping, max_rate_hz: float = 100.0) -> None:
+        self.link, self.mapping = link, mapping
+        self.min_interval_s = 1.0 / max_rate_hz
+        self._pending: tuple[AttitudeTarget, float] | None = None
+        self._wake = asyncio.Event()
+        self._last_sent_s = -math.inf
+        self.latencies_s: deque[float] = deque(maxlen=10_000)
+        self.intervals_s: deque[float] = deque(maxlen=10_000)
+        self.sent = 0
+
+    def message(self, target: AttitudeTarget, time_boot_ms: int = 0) -> object:
+        """The MAVLink message for a target (the one place the target crosses to NED/FRD)."""
+        roll = float(np.clip(target.roll_rad, -MAX_TILT_RAD, MAX_TILT_RAD))
+        pitch = float(np.clip(target.pitch_rad, -MAX_TILT_RAD, MAX_TILT_RAD))
+        q = quaternion_ned_frd_from_enu_flu(roll, pitch, target.yaw_rad)
+        return mav.MAVLink_set_attitude_target_message(
+            time_boot_ms, self.link.target_system, self.link.target_component, ATTITUDE_TARGET_MASK,
+            [float(v) for v in q], 0.0, 0.0, 0.0, self.mapping.thrust(target.climb_m_s), [0.0, 0.0, 0.0])
+
+    def submit(self, target: AttitudeTarget) -> None:
+        """Send this target as soon as the rate allows (replacing any not yet sent)."""
+        self._pending = (target, time.monotonic())
+        self._wake.set()
+
+    def clear(self) -> None:
+        """Forget a pending target (streaming stops: nothing old goes out later)."""
+        self._pending = None
+
+    async def run(self) -> None:
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            wait = self._last_sent_s + self.min_interval_s - time.monotonic()
+            if wait > 0:
+                await asyncio.sleep(wait)
+            if self._pending is None:
+                continue
+            target, submitted = self._pending
+            self._pending = None
+            self.link.send(self.message(target))
+            now = time.monotonic()
+            self.latencies_s.append(now - submitted)
+            if math.isfinite(self._last_sent_s):
+                self.intervals_s.append(now - self._last_sent_s)
+            self._last_sent_s = now
+            self.sent += 1

@@ -1,0 +1,94 @@
+"""The autopilot as the rest of cableflight sees it: one link, its telemetry, commands and target stream.
+
+`Autopilot.run()` runs the link, the target sender and the set-up that follows each (re)connection:
+request the telemetry streams, read WPNAV_SPEED_UP/DN and GUID_OPTIONS for the thrust mapping, and sync
+the clocks. The rest of the daemon reads `telemetry`, calls `commander`, and `stream` / `stop_streaming`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from cableflight.logs import get_logger
+from cableflight.mavlink.ardupilot import GUID_OPTIONS_THRUST_AS_THRUST
+from cableflight.mavlink.attitude_target import AttitudeTarget, AttitudeTargetSender, ThrustMapping
+from cableflight.mavlink.commands import ClockOffset, Commander, CommandError
+from cableflight.mavlink.link import MavLink
+from cableflight.mavlink.telemetry import STREAMS_HZ, Telemetry
+
+__all__ = ["Autopilot"]
+
+log = get_logger("cableflight.autopilot")
+CABLE_TRUTH_HZ = 100.0  # only a simulated vehicle has it; a real ArduPilot answers UNSUPPORTED
+
+
+class Autopilot:
+    """Link + telemetry + commands + attitude targets for one ArduCopter."""
+
+    def __init__(self, url: str, target_system: int = 1, max_rate_hz: float = 100.0, signing_key: bytes | None = None,
+                 thrust_as_thrust: bool = False, request_cable_truth: bool = False) -> None:
+        self.link = MavLink(url, target_system, signing_key=signing_key)
+        self.telemetry = Telemetry()
+        self.commander = Commander(self.link, self.telemetry)
+        self.sender = AttitudeTargetSender(self.link, ThrustMapping(thrust_as_thrust=thrust_as_thrust), max_rate_hz)
+        self.request_cable_truth = request_cable_truth
+        self.clock: ClockOffset | None = None
+        self.configured = asyncio.Event()
+        autopilot = (self.link.target_system, self.link.target_component)
+        self.link.callbacks.append(lambda m: self.telemetry.update(m, autopilot))
+        self.streaming = False
+
+    async def run(self) -> None:
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self.link.run(), name="mavlink-link")
+            tg.create_task(self.sender.run(), name="attitude-target-sender")
+            tg.create_task(self._configure_on_connect(), name="autopilot-setup")
+
+    async def _configure_on_connect(self) -> None:
+        while True:
+            await self.link.connected.wait()
+            try:
+                await self._configure()
+            except CommandError as exc:
+                log.warning("autopilot_setup_incomplete", error=str(exc))
+            while self.link.connected.is_set():
+                await asyncio.sleep(0.2)
+            self.configured.clear()
+            self.stop_streaming()
+
+    async def _configure(self) -> None:
+        if not await self.link.wait_connected(10.0):
+            raise CommandError("no heartbeat from the autopilot within 10 s")
+        for message_id, rate in STREAMS_HZ.items():
+            await self.commander.set_message_interval(message_id, rate)
+        if self.request_cable_truth:
+            with contextlib.suppress(CommandError):
+                await self.commander.set_message_interval(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, CABLE_TRUTH_HZ)
+        up = await self.commander.get_param("WPNAV_SPEED_UP")
+        dn = await self.commander.get_param("WPNAV_SPEED_DN")
+        options = int(await self.commander.get_param("GUID_OPTIONS"))
+        thrust_as_thrust = self.sender.mapping.thrust_as_thrust or bool(options & GUID_OPTIONS_THRUST_AS_THRUST)
+        self.sender.mapping = ThrustMapping(up, dn, thrust_as_thrust)
+        with contextlib.suppress(CommandError):
+            self.clock = await self.commander.timesync()
+        log.info("autopilot_configured", wpnav_speed_up_cm_s=up, wpnav_speed_dn_cm_s=dn, guid_options=options,
+                 clock_offset_ms=None if self.clock is None else self.clock.offset_ns / 1e6)
+        self.configured.set()
+
+    def stream(self, target: AttitudeTarget) -> None:
+        """Send an attitude target now (rate-limited); the caller decides whether it may."""
+        self.streaming = True
+        self.sender.submit(target)
+
+    def stop_streaming(self) -> None:
+        """Stop at once: a pending target is dropped. ArduCopter levels after GUID_TIMEOUT by itself."""
+        self.streaming = False
+        self.sender.clear()
+
+    def param_cache(self) -> dict[str, Any]:
+        m = self.sender.mapping
+        return {"WPNAV_SPEED_UP": m.speed_up_cm_s, "WPNAV_SPEED_DN": m.speed_dn_cm_s}
