@@ -72,7 +72,7 @@ class AttitudeTargetSender:
         q = quaternion_ned_frd_from_enu_flu(roll, pitch, target.yaw_rad)
         return mav.MAVLink_set_attitude_target_message(
             time_boot_ms, self.link.target_system, self.link.target_component, ATTITUDE_TARGET_MASK,
-            [float(v) for v in q], 0.0, 0.0, 0.0, self.mapping.thrust(target.climb_m_s), [0.0, 0.0, 0.0])
+            [float(v) for v in q], 0.0, 0.0, 0.0, self.mapping.thrust(target.climb_m_s))
 
     def submit(self, target: AttitudeTarget) -> None:
         """Send this target as soon as the rate allows (replacing any not yet sent)."""

@@ -52,8 +52,11 @@ class Waiter:
 
     async def wait(self, timeout_s: float) -> Message | None:
         """The matching message, or None after timeout_s."""
+        # asyncio.timeout, not wait_for: on 3.11, wait_for can swallow a cancellation that arrives as the
+        # awaited future completes, leaving a task that was told to stop still running.
         try:
-            return await asyncio.wait_for(asyncio.shield(self.future), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                return await asyncio.shield(self.future)
         except TimeoutError:
             return None
 
@@ -198,7 +201,8 @@ class MavLink:
         """True once the transport is up and the autopilot has spoken, within timeout_s."""
         deadline = time.monotonic() + timeout_s
         with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(self.connected.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                await self.connected.wait()
             while not self.autopilot_alive and time.monotonic() < deadline:
                 await asyncio.sleep(0.02)
         return self.connected.is_set() and self.autopilot_alive

@@ -53,7 +53,7 @@ def _from_autopilot(link: MavLink, msg: Message, kind: str) -> bool:
 async def upload_mission(link: MavLink, items: list[MissionItem], mission_type: int = mav.MAV_MISSION_TYPE_MISSION,
                          timeout_s: float = ITEM_TIMEOUT_S) -> None:
     """Replace the autopilot's mission (item 0 = home first) with `items`."""
-    count = mav.MAVLink_mission_count_message(link.target_system, link.target_component, len(items), mission_type, 0)
+    count = mav.MAVLink_mission_count_message(link.target_system, link.target_component, len(items), mission_type)
     last: Message = count
     retries = 0
     while True:
@@ -91,7 +91,7 @@ async def download_mission(link: MavLink, mission_type: int = mav.MAV_MISSION_TY
                          timeout_s, f"mission download: item {seq} never came")
         items.append(_item_from(msg))
     link.send(mav.MAVLink_mission_ack_message(link.target_system, link.target_component, mav.MAV_MISSION_ACCEPTED,
-                                              mission_type, 0))
+                                              mission_type))
     return items
 
 

@@ -18,6 +18,7 @@ __all__ = ["Endpoint", "LinkError", "Transport", "open_transport", "parse_endpoi
 READ_BYTES = 65536
 UDP_QUEUE_DATAGRAMS = 1024  # bounded: a stalled reader drops the oldest datagrams, never grows memory
 DEFAULT_BAUD = 921600
+CLOSE_TIMEOUT_S = 1.0  # a peer that never acknowledges the close must not hold up a reconnect
 
 
 class LinkError(CableflightError):
@@ -92,8 +93,9 @@ class _Tcp:
 
     async def close(self) -> None:
         self._writer.close()
-        with contextlib.suppress(ConnectionError, OSError):
-            await self._writer.wait_closed()
+        with contextlib.suppress(ConnectionError, OSError, TimeoutError):
+            async with asyncio.timeout(CLOSE_TIMEOUT_S):
+                await self._writer.wait_closed()
 
 
 class _Datagrams(asyncio.DatagramProtocol):

@@ -24,6 +24,8 @@ __all__ = ["SitlServer"]
 log = get_logger("cableflight.sitl")
 STEP_S = 0.01  # the autopilot's loop and the physics advance in 10 ms of sim time
 WALL_TICK_S = 0.005
+MAX_STEPS_PER_TICK = 50
+CLOSE_TIMEOUT_S = 1.0
 READ_BYTES = 65536
 MAX_BUFFERED_BYTES = 1 << 20  # a client that stops reading is dropped, not buffered without end
 
@@ -60,19 +62,32 @@ class SitlServer:
         log.info("sitl_listening", host=self.host, port=self.bound_port, speedup=self.speedup)
         self.ready.set()
         try:
-            async with self._server:
-                await self._physics()
+            await self._physics()
         finally:
+            # Not Server.wait_closed(): on 3.11 it waits for every client to hang up, which a client that
+            # is itself being torn down may never do.
+            self._server.close()
             for client in list(self._clients):
                 client.writer.close()
+
+    def disconnect_all(self) -> None:
+        """Drop every client's connection (a fault for tests: the cable pulled out)."""
+        for client in list(self._clients):
+            client.writer.close()
 
     async def _physics(self) -> None:
         start_wall, start_sim = time.monotonic(), self.vehicle.now_s
         while True:
             target = start_sim + (time.monotonic() - start_wall) * self.speedup
-            while self.vehicle.now_s + STEP_S <= target + 1e-9:
+            for _ in range(MAX_STEPS_PER_TICK):
+                if self.vehicle.now_s + STEP_S > target + 1e-9:
+                    break
                 self.vehicle.step(STEP_S)
                 self._broadcast(self.vehicle.due())
+            else:
+                # Behind the wall clock (a busy machine, a high speedup): run slower than asked rather
+                # than starve the clients' readers, as SITL does.
+                start_wall, start_sim = time.monotonic(), self.vehicle.now_s
             await asyncio.sleep(WALL_TICK_S)
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
@@ -91,8 +106,9 @@ class SitlServer:
         finally:
             self._clients.discard(client)
             writer.close()
-            with contextlib.suppress(ConnectionError, OSError):
-                await writer.wait_closed()
+            with contextlib.suppress(ConnectionError, OSError, TimeoutError):
+                async with asyncio.timeout(CLOSE_TIMEOUT_S):
+                    await writer.wait_closed()
             log.info("sitl_client_disconnected", peer=str(peer))
 
     def _broadcast(self, messages: list[Any]) -> None:

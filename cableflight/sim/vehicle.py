@@ -449,10 +449,13 @@ class SimulatedCopter:
 
     def _mission_ack(self, msg: Message, result: int, mission_type: int | None = None) -> Message:
         kind = int(msg.mission_type) if mission_type is None else mission_type
-        return mav.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result, kind, 0)
+        return mav.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result, kind)
 
     def _on_mission_item_int(self, msg: Message) -> list[Message]:
         up = self._upload
+        stored = self.missions.get(int(msg.mission_type), [])
+        if up is None and stored and msg.seq == len(stored) - 1:
+            return [self._mission_ack(msg, mav.MAV_MISSION_ACCEPTED)]  # our final ACK was lost: say it again
         if up is None or int(msg.mission_type) != up.mission_type:
             return [self._mission_ack(msg, mav.MAV_MISSION_ERROR)]
         if msg.seq != len(up.items):
@@ -476,7 +479,7 @@ class SimulatedCopter:
     def _on_mission_request_list(self, msg: Message) -> list[Message]:
         items = self.missions.get(int(msg.mission_type), [])
         return [mav.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), len(items),
-                                                  int(msg.mission_type), 0)]
+                                                  int(msg.mission_type))]
 
     def _on_mission_request_int(self, msg: Message) -> list[Message]:
         items = self.missions.get(int(msg.mission_type), [])

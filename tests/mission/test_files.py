@@ -15,6 +15,7 @@ from cableflight.mission.plan import Fence, Mission, MissionError, MissionItem
 
 ROOT = Path(__file__).resolve().parents[2]
 HOME = (47.397742, 8.545594, 488.0)
+WPL_HOME = "QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\t47.39\t8.54\t488\t1\n"
 
 
 def _mission(points: list[tuple[float, float, float]]) -> Mission:
@@ -62,15 +63,15 @@ def test_example_mission_is_four_references_in_a_fence() -> None:
 @pytest.mark.parametrize(
     ("name", "text", "message"),
     [
-        ("a.waypoints", "QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\t47.39\t8.54\t488\t1\n1\t0\t3\t16\t0\t0\n",
+        ("a.waypoints", WPL_HOME + "1\t0\t3\t16\t0\t0\n",
          "a.waypoints: line 3: 6 fields"),
-        ("b.waypoints", "QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\t47.39\t8.54\t488\t1\n1\t0\t3\t16\t0\t0\t0\t0\tx\t8.54\t10\t1\n",
+        ("b.waypoints", WPL_HOME + "1\t0\t3\t16\t0\t0\t0\t0\tx\t8.54\t10\t1\n",
          "b.waypoints: line 3: not a number"),
-        ("c.waypoints", "QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\t47.39\t8.54\t488\t1\n1\t0\t3\t183\t0\t0\t0\t0\t47.39\t8.54\t10\t1\n",
+        ("c.waypoints", WPL_HOME + "1\t0\t3\t183\t0\t0\t0\t0\t47.39\t8.54\t10\t1\n",
          "c.waypoints: item 1: command 183 is not supported"),
-        ("d.waypoints", "QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\t47.39\t8.54\t488\t1\n1\t0\t3\t16\t0\t0\t0\t0\t47.39\t8.54\t500\t1\n",
+        ("d.waypoints", WPL_HOME + "1\t0\t3\t16\t0\t0\t0\t0\t47.39\t8.54\t500\t1\n",
          "d.waypoints: item 1: altitude 500.0 m above home"),
-        ("e.waypoints", "QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\t47.39\t8.54\t488\t1\n1\t0\t3\t16\t0\t0\t0\t0\t47.5\t8.54\t10\t1\n",
+        ("e.waypoints", WPL_HOME + "1\t0\t3\t16\t0\t0\t0\t0\t47.5\t8.54\t10\t1\n",
          "e.waypoints: item 1: 12231 m from home, allowed 1000 m"),
         ("f.plan", '{"fileType": "Plan", "mission": {"plannedHomePosition": [47.39, 8.54, 488], "items": '
                    '[{"type": "ComplexItem"}]}}', "f.plan: item 1: 'ComplexItem' items"),
