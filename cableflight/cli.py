@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from cableflight import __version__
 from cableflight.errors import CableflightError
@@ -69,6 +70,13 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--duration", type=_positive_float, default=4.0, metavar="S")
     demo.add_argument("--seed", type=_seed, default=1, metavar="K")
 
+    _add_study(sub)
+    _add_sitl(sub)
+    _add_mission(sub)
+    return parser
+
+
+def _add_study(sub: Any) -> None:
     study = sub.add_parser("study", help="closed-loop studies against the simulated plant")
     studies = study.add_subparsers(dest="study", required=True, parser_class=_Parser)
     feedback = studies.add_parser("feedback", help="Fig. 8: event vs 30 FPS frame vs no cable feedback")
@@ -77,14 +85,68 @@ def _build_parser() -> argparse.ArgumentParser:
     feedback.add_argument("--duration", type=_positive_float, default=45.0, metavar="S", help="seconds per flight")
     feedback.add_argument("--json", type=Path, metavar="FILE")
     feedback.add_argument("--plot", type=Path, metavar="FIG.png")
-    return parser
+
+
+def _add_sitl(sub: Any) -> None:
+    sitl = sub.add_parser("sitl", help="a simulated ArduCopter on TCP, where ArduPilot SITL listens")
+    sitl.add_argument("--config", type=Path, metavar="CONFIG", help="vehicle and cable (default: built-in)")
+    sitl.add_argument("--host", default="127.0.0.1")
+    sitl.add_argument("--port", type=_port, default=5760)
+    sitl.add_argument("--speedup", type=_positive_float, default=1.0, help="sim time per wall second")
+    sitl.add_argument("--home", type=_home, default=(-35.363262, 149.165237, 584.0), metavar="LAT,LON,ALT",
+                      help="default: SITL's CMAC field")
+    sitl.add_argument("--wind", type=float, default=0.0, metavar="M_S", help="mean wind from the west")
+    sitl.add_argument("--gust", type=float, default=0.0, metavar="M_S", help="gust standard deviation")
+    sitl.add_argument("--seed", type=_seed, default=0, metavar="K")
+
+
+def _add_mission(sub: Any) -> None:
+    mission = sub.add_parser("mission", help="mission files: show, upload, download")
+    missions = mission.add_subparsers(dest="mission", required=True, parser_class=_Parser)
+    show = missions.add_parser("show", help="items, reference points and fence of a .plan or .waypoints")
+    show.add_argument("file", type=Path, metavar="FILE")
+    upload = missions.add_parser("upload", help="upload a mission file to the vehicle")
+    upload.add_argument("file", type=Path, metavar="FILE")
+    upload.add_argument("--connect", required=True, metavar="URL", help="e.g. tcp:127.0.0.1:5760")
+    upload.add_argument("--timeout", type=_positive_float, default=10.0, metavar="S")
+    download = missions.add_parser("download", help="download the vehicle's mission (.plan or .waypoints)")
+    download.add_argument("out", type=Path, metavar="OUT")
+    download.add_argument("--connect", required=True, metavar="URL")
+    download.add_argument("--timeout", type=_positive_float, default=10.0, metavar="S")
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= value < 65536:
+        raise argparse.ArgumentTypeError(f"port out of range: {value}")
+    return value
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT in degrees and metres, got {text!r}") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise argparse.ArgumentTypeError(f"latitude/longitude out of range: {text!r}")
+    return lat, lon, alt
 
 
 def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
     from cableflight import commands
 
     return {"simulate-events": commands.simulate_events, "estimate": commands.estimate, "demo": commands.demo,
-            "study": commands.study_feedback}
+            "study": commands.study_feedback, "sitl": commands.sitl, "mission": _mission_command}
+
+
+def _mission_command(args: argparse.Namespace) -> int:
+    from cableflight import commands
+
+    return {"show": commands.mission_show, "upload": commands.mission_upload,
+            "download": commands.mission_download}[args.mission](args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

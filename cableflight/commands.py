@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cableflight.config import Config, load_config
-from cableflight.errors import InputFileError
+from cableflight.errors import CableflightError, InputFileError
 from cableflight.estimation.attitude import AttitudeTrack
 from cableflight.estimation.offline import EstimateTable, StageClock, estimate_recording
 from cableflight.estimation.report import (
@@ -30,7 +30,18 @@ from cableflight.events.types import Recording
 from cableflight.logs import get_logger
 from cableflight.tables import read_table, write_table
 
-__all__ = ["EstimateRun", "demo", "estimate", "run_estimate", "simulate_events", "study_feedback"]
+__all__ = [
+    "EstimateRun",
+    "demo",
+    "estimate",
+    "mission_download",
+    "mission_show",
+    "mission_upload",
+    "run_estimate",
+    "simulate_events",
+    "sitl",
+    "study_feedback",
+]
 
 log = get_logger("cableflight.cli")
 
@@ -215,3 +226,109 @@ def _progress(total: int, unit: str, desc: str) -> Any:
     from tqdm import tqdm
 
     return tqdm(total=total, unit=unit, unit_scale=True, desc=desc, leave=False)
+
+
+def sitl(args: argparse.Namespace) -> int:
+    """cableflight sitl: the simulated ArduCopter on TCP, where SITL listens, until interrupted."""
+    import asyncio
+
+    from cableflight.sim.plant import Plant, PlantState, plant_params_from_config
+    from cableflight.sim.sitl_server import SitlServer
+    from cableflight.sim.vehicle import SimulatedCopter
+
+    config = load_config(args.config) if args.config else Config()
+    params = plant_params_from_config(config, (args.wind, 0.0, 0.0), args.gust, hover_learns_load=True)
+    vehicle = SimulatedCopter(Plant(params, PlantState.at_rest([0.0, 0.0, 0.0]), seed=args.seed), args.home,
+                              seed=args.seed)
+    server = SitlServer(vehicle, args.host, args.port, args.speedup)
+    print(f"simulated ArduCopter on tcp:{args.host}:{args.port} (speedup {args.speedup:g}); Ctrl-C stops it",
+          file=sys.stderr)
+    asyncio.run(server.run())
+    return 0
+
+
+def mission_show(args: argparse.Namespace) -> int:
+    """cableflight mission show: the items, the NMPC's reference points and the fence of a mission file."""
+    from cableflight.mission.files import read_mission
+    from cableflight.mission.plan import COMMAND_NAMES
+
+    mission = read_mission(args.file)
+    print(f"home: {mission.home[0]:.7f}, {mission.home[1]:.7f}, {mission.home[2]:.1f} m AMSL")
+    print(f"{'seq':>4} {'command':<22}{'frame':>6}{'lat':>14}{'lon':>14}{'alt m':>8}")
+    for item in mission.items:
+        print(f"{item.seq:>4} {COMMAND_NAMES[item.command]:<22}{item.frame:>6}{item.x:>14.7f}{item.y:>14.7f}"
+              f"{item.z:>8.1f}")
+    print("\nreference points (ENU from home, m):")
+    for i, (e, n, u) in enumerate(mission.reference_points(), start=1):
+        print(f"{i:>4} east {e:8.2f}  north {n:8.2f}  up {u:6.2f}")
+    fence = mission.fence
+    print(f"\ngeofence: {len(fence.polygons)} polygon(s), {len(fence.circles)} circle(s)")
+    return 0
+
+
+def mission_upload(args: argparse.Namespace) -> int:
+    """cableflight mission upload FILE --connect URL."""
+    from cableflight.mission.files import read_mission
+
+    mission = read_mission(args.file)
+    count = _with_autopilot(args.connect, args.timeout, lambda link: _upload(link, mission))
+    print(f"uploaded {count} items (home + {count - 1}) to {args.connect}")
+    return 0
+
+
+def mission_download(args: argparse.Namespace) -> int:
+    """cableflight mission download OUT --connect URL (.plan or .waypoints by the file name)."""
+    from cableflight.mission.files import write_plan, write_waypoints
+    from cableflight.mission.plan import Mission, MissionError
+
+    items = _with_autopilot(args.connect, args.timeout, _download)
+    if not items:
+        raise MissionError(f"{args.connect}: the vehicle holds no mission")
+    home, rest = items[0], tuple(items[1:])
+    mission = Mission((home.x, home.y, home.z), rest)
+    (write_plan if args.out.suffix == ".plan" else write_waypoints)(mission, args.out)
+    print(f"downloaded {len(items)} items to {args.out}")
+    return 0
+
+
+async def _upload(link: Any, mission: Any) -> int:
+    from cableflight.mavlink.mission_transfer import upload_mission
+
+    items = mission.autopilot_items()
+    await upload_mission(link, items)
+    return len(items)
+
+
+async def _download(link: Any) -> Any:
+    from cableflight.mavlink.mission_transfer import download_mission
+
+    return await download_mission(link)
+
+
+def _with_autopilot(url: str, timeout_s: float, job: Any) -> Any:
+    """Connect, wait for the autopilot, run `await job(link)`, disconnect; errors come out as one line."""
+    import asyncio
+
+    from cableflight.mavlink.link import MavLink
+    from cableflight.mavlink.transport import LinkError
+
+    async def main() -> Any:
+        link = MavLink(url)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(link.run(), name="mavlink-link")
+            try:
+                if not await link.wait_connected(timeout_s):
+                    raise LinkError(f"{url}: no autopilot heartbeat within {timeout_s:g} s")
+                return await job(link)
+            finally:
+                task.cancel()
+
+    try:
+        return asyncio.run(main())
+    except ExceptionGroup as group:
+        first: BaseException = group
+        while isinstance(first, BaseExceptionGroup):
+            first = first.exceptions[0]
+        if isinstance(first, CableflightError):
+            raise first from None
+        raise

@@ -161,6 +161,9 @@ class VehicleConfig(_Section):
     gain_yaw: float = Field(default=1.0, gt=0.0)
     tau_z_s: float = Field(default=0.3, gt=0.0, le=5.0)
     gain_z: float = Field(default=1.0, gt=0.0)
+    # true when the autopilot's hover throttle has learnt the load (ArduCopter's MOT_HOVER_LEARN, on by
+    # default): its thrust then carries vehicle and load. false is the paper's model (vehicle only).
+    hover_learns_load: bool = False
 
 
 class NmpcConfig(_Section):

@@ -52,6 +52,10 @@ class ModelParams:
     tau_z_s: float
     gain_z: float
     gravity_m_s2: float = 9.80665
+    # The paper's thrust law compensates the vehicle's weight only. ArduCopter with MOT_HOVER_LEARN learns a
+    # hover throttle that carries the load too: then F is scaled by (m + T/g) / m and hovering needs no
+    # standing climb-rate target.
+    thrust_compensates_load: bool = False
 
 
 def _rotation_z_column(roll: ca.SX, pitch: ca.SX, yaw: ca.SX) -> ca.SX:
@@ -82,6 +86,8 @@ def continuous_dynamics(params: ModelParams) -> ca.Function:
     e_z = ca.DM([0.0, 0.0, 1.0])
     # The autopilot's climb-rate loop tilts its thrust with the attitude: F is per unit vehicle mass.
     thrust = (g + (params.gain_z * u[IU_VZ] - x[5]) / params.tau_z_s) / (ca.cos(pitch) * ca.cos(roll))
+    if params.thrust_compensates_load:
+        thrust = thrust * (1.0 + tension / (g * params.mass_kg))
     v_dot = -g * e_z + thrust * _rotation_z_column(roll, pitch, yaw) + tension / params.mass_kg * _cable_vector(
         phi, theta
     )
@@ -116,7 +122,7 @@ def hover_input(params: ModelParams, tension_N: float, yaw_rad: float = 0.0) -> 
     The thrust law compensates only the vehicle's own weight, so holding the load's pull takes a standing
     climb-rate target vz_d = tau_z T / (m K_z): penalising u - u_hover, not ||u||, keeps the height exact.
     """
-    vz_hover = params.tau_z_s * tension_N / (params.mass_kg * params.gain_z)
+    vz_hover = 0.0 if params.thrust_compensates_load else params.tau_z_s * tension_N / (params.mass_kg * params.gain_z)
     return np.array([0.0, 0.0, yaw_rad / params.gain_yaw, vz_hover])
 
 

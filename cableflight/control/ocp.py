@@ -57,7 +57,8 @@ def spec_from_config(config: Config) -> OcpSpec:
     v, n, c = config.vehicle, config.nmpc, config.cable
     params = ModelParams(mass_kg=v.mass_kg, cable_length_m=c.length_m, tau_roll_s=v.tau_roll_s,
                          tau_pitch_s=v.tau_pitch_s, tau_yaw_s=v.tau_yaw_s, gain_roll=v.gain_roll,
-                         gain_pitch=v.gain_pitch, gain_yaw=v.gain_yaw, tau_z_s=v.tau_z_s, gain_z=v.gain_z)
+                         gain_pitch=v.gain_pitch, gain_yaw=v.gain_yaw, tau_z_s=v.tau_z_s, gain_z=v.gain_z,
+                         thrust_compensates_load=v.hover_learns_load)
     weights = (*n.weight_position, *n.weight_velocity, *n.weight_attitude, n.weight_cable_angle,
                n.weight_cable_angle, n.weight_cable_rate, n.weight_cable_rate)
     # The yaw target may sit up to pi either side of the current heading's reference.
@@ -207,7 +208,8 @@ class Ocp:
     def hover_u(self, tension: Any, yaw_ref: Any) -> Any:
         """hover_input in CasADi symbols (SX or MX)."""
         prm = self.spec.params
-        return ca.vertcat(0.0, 0.0, yaw_ref / prm.gain_yaw, prm.tau_z_s * tension / (prm.mass_kg * prm.gain_z))
+        vz = 0.0 if prm.thrust_compensates_load else prm.tau_z_s * tension / (prm.mass_kg * prm.gain_z)
+        return ca.vertcat(0.0, 0.0, yaw_ref / prm.gain_yaw, vz)
 
     def stage_linearisation(self) -> ca.Function:
         """(x, u, tension) -> (F(x, u), dF/dx, dF/du) of one shooting interval, as an SX function."""

@@ -127,17 +127,22 @@ class MavLink:
     async def run(self) -> None:
         """Connect, serve, and reconnect after any loss until cancelled."""
         backoff = BACKOFF_START_S
+        failures = 0
         while True:
             self.state = LinkState.CONNECTING
             try:
                 transport = await open_transport(self.endpoint)
             except OSError as exc:
-                log.warning("link_connect_failed", endpoint=str(self.endpoint), error=str(exc), retry_s=backoff)
+                # The first failure loud, the repeats quiet: a vehicle still booting is not news every second.
+                report = log.warning if failures == 0 else log.debug
+                report("link_connect_failed", endpoint=str(self.endpoint), error=str(exc), retry_s=backoff,
+                       failures=failures + 1)
+                failures += 1
                 self.state = LinkState.DISCONNECTED
                 await asyncio.sleep(backoff)
                 backoff = min(backoff * 2.0, BACKOFF_MAX_S)
                 continue
-            backoff = BACKOFF_START_S
+            backoff, failures = BACKOFF_START_S, 0
             await self._serve(transport)
             self.stats["reconnects"] += 1
             await asyncio.sleep(BACKOFF_START_S)

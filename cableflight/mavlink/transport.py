@@ -59,7 +59,9 @@ def parse_endpoint(url: str) -> Endpoint:
 
 
 def _parse_serial(text: str, url: str) -> Endpoint:
-    device, _, baud_text = text.replace(":", ",").partition(",") if not text.startswith("/") else text.partition(",")
+    """`/dev/X`, `/dev/X,BAUD` or `/dev/X:BAUD` (the last separator after the device name)."""
+    cut = max(text.rfind(","), text.rfind(":"))
+    device, baud_text = (text[:cut], text[cut + 1:]) if cut > 0 else (text, "")
     try:
         baud = int(baud_text) if baud_text else DEFAULT_BAUD
     except ValueError:

@@ -13,13 +13,17 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from cableflight.frames import cable_state, cable_vector, rotation_zyx
 
-__all__ = ["Plant", "PlantParams", "PlantState"]
+__all__ = ["Plant", "PlantParams", "PlantState", "plant_params_from_config"]
+
+if TYPE_CHECKING:
+    from cableflight.config import Config
 
 FloatArray = npt.NDArray[np.float64]
 _E_Z = np.array([0.0, 0.0, 1.0])
@@ -53,6 +57,19 @@ class PlantParams:
     gust_time_constant_s: float = 2.0
     gravity_m_s2: float = 9.80665
     step_s: float = 0.002
+
+
+def plant_params_from_config(config: Config, wind_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                             gust_m_s: float = 0.0, hover_learns_load: bool = False) -> PlantParams:
+    """The plant a config describes ([vehicle], [cable]); `hover_learns_load` makes the autopilot's thrust law
+    compensate vehicle and load, as ArduCopter's MOT_HOVER_LEARN does after a minute of hover."""
+    v, c = config.vehicle, config.cable
+    return PlantParams(mass_kg=v.mass_kg, load_mass_kg=c.load_mass_kg, cable_length_m=c.length_m,
+                       tau_roll_s=v.tau_roll_s, tau_pitch_s=v.tau_pitch_s, tau_yaw_s=v.tau_yaw_s,
+                       gain_roll=v.gain_roll, gain_pitch=v.gain_pitch, gain_yaw=v.gain_yaw, tau_z_s=v.tau_z_s,
+                       gain_z=v.gain_z,
+                       compensated_mass_kg=v.mass_kg + (c.load_mass_kg if hover_learns_load else 0.0),
+                       wind_mean_m_s=wind_m_s, gust_std_m_s=gust_m_s)
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,7 +18,7 @@ from cableflight.control.nmpc import SolverOptions, make_nmpc
 from cableflight.control.ocp import spec_from_config
 from cableflight.sim.closed_loop import ClosedLoopRun, Waypoint, fly
 from cableflight.sim.feedback import FEEDBACK_MODELS
-from cableflight.sim.plant import Plant, PlantParams, PlantState
+from cableflight.sim.plant import Plant, PlantParams, PlantState, plant_params_from_config
 
 __all__ = ["FEEDBACK_STUDY_ARMS", "StudyArm", "feedback_study", "plot_feedback_study"]
 
@@ -54,12 +54,7 @@ class StudyArm:
 
 
 def _plant_params(config: Config, wind_m_s: float, gust_m_s: float) -> PlantParams:
-    v, c = config.vehicle, config.cable
-    return PlantParams(mass_kg=v.mass_kg, load_mass_kg=c.load_mass_kg, cable_length_m=c.length_m,
-                       tau_roll_s=v.tau_roll_s, tau_pitch_s=v.tau_pitch_s, tau_yaw_s=v.tau_yaw_s,
-                       gain_roll=v.gain_roll, gain_pitch=v.gain_pitch, gain_yaw=v.gain_yaw, tau_z_s=v.tau_z_s,
-                       gain_z=v.gain_z, compensated_mass_kg=v.mass_kg, wind_mean_m_s=(wind_m_s, 0.5 * wind_m_s, 0.0),
-                       gust_std_m_s=gust_m_s)
+    return plant_params_from_config(config, (wind_m_s, 0.5 * wind_m_s, 0.0), gust_m_s)
 
 
 def feedback_study(config: Config, seed: int = 1, duration_s: float = 45.0, wind_m_s: float = 1.0,

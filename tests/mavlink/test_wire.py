@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 
 import numpy as np
@@ -192,3 +193,48 @@ def test_corrupted_bytes_are_counted_and_survived() -> None:
         await r.autopilot.commander.set_mode("GUIDED")
 
     run(body, faults=VehicleFaults(corrupt_probability=0.1))
+
+
+def test_liveness_is_any_message_not_only_heartbeats() -> None:
+    async def body(r: Rig) -> None:
+        link = r.autopilot.link
+        r.vehicle.faults.heartbeat_stopped = True
+        await r.sim_sleep(40.0)  # 4 s of wall time at 10x: past the 3 s liveness window
+        assert link.autopilot_alive  # telemetry still flows
+        r.vehicle.faults.drop_probability = 1.0  # now nothing at all
+        await r.until(lambda: not link.autopilot_alive, 60.0, "the silence to be noticed")
+
+    run(body)
+
+
+def test_attitude_targets_are_rate_limited_and_timed() -> None:
+    async def body(r: Rig) -> None:
+        sender = r.autopilot.sender
+        for _ in range(300):  # far faster than 100 Hz
+            r.autopilot.stream(AttitudeTarget(0.0, 0.0, 0.0, 0.0))
+            await asyncio.sleep(0.001)
+        await asyncio.sleep(0.05)
+        intervals = np.asarray(sender.intervals_s)
+        assert sender.sent < 60 and len(intervals) > 10
+        assert intervals.min() >= sender.min_interval_s * 0.9  # never faster than max_rate_hz
+        assert max(sender.latencies_s) <= sender.min_interval_s + 0.01  # the newest never waits beyond one slot
+
+    run(body)
+
+
+def test_signed_frames_carry_a_signature_the_peer_accepts() -> None:
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from cableflight.mavlink.link import MavLink
+
+    key = bytes(range(32))
+    link = MavLink("tcp:127.0.0.1:5760", signing_key=key)
+    frame = mav.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3).pack(link._codec)
+    assert frame[2] & mav.MAVLINK_IFLAG_SIGNED and len(frame) == 12 + 9 + 13
+    peer = mav.MAVLink(None)
+    peer.signing.secret_key = key
+    assert [m.get_type() for m in peer.parse_buffer(frame)] == ["HEARTBEAT"]
+    wrong = mav.MAVLink(None)
+    wrong.signing.secret_key = bytes(32)
+    wrong.robust_parsing = True
+    assert [m.get_type() for m in wrong.parse_buffer(frame) or []] in ([], ["BAD_DATA"])
