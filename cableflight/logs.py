@@ -33,7 +33,10 @@ def configure_logging(level: str = "info", stream: TextIO | None = None, json: b
             renderer,
         ],
         wrapper_class=structlog.make_filtering_bound_logger(logging.getLevelNamesMapping()[level.upper()]),
-        logger_factory=structlog.PrintLoggerFactory(file=out),
+        # Without an explicit stream, write to whatever sys.stderr is at the time of the call (it may have
+        # been replaced since, e.g. by a test harness), not to the object it was at configuration.
+        logger_factory=(structlog.PrintLoggerFactory(file=stream) if stream is not None
+                        else lambda *_args: structlog.PrintLogger(sys.stderr)),
         cache_logger_on_first_use=False,
     )
 

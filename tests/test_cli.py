@@ -142,3 +142,57 @@ def test_study_feedback_bad_config_is_one_line(tmp_path: Path, capsys: pytest.Ca
     with pytest.raises(SystemExit) as caught:
         main(["study", "frames"])
     assert caught.value.code == 2
+
+
+def test_mission_upload_and_download_against_a_simulated_vehicle(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    import asyncio
+    import contextlib
+    import threading
+
+    from cableflight.sim.plant import Plant, PlantParams, PlantState
+    from cableflight.sim.sitl_server import SitlServer
+    from cableflight.sim.vehicle import SimulatedCopter
+
+    vehicle = SimulatedCopter(Plant(PlantParams(), PlantState.at_rest([0.0, 0.0, 0.0])), (37.9755, 23.783, 150.0))
+    server = SitlServer(vehicle, port=0, speedup=5.0)
+    loop = asyncio.new_event_loop()
+    ready = threading.Event()
+
+    async def serve() -> None:
+        task = asyncio.create_task(server.run())
+        await server.ready.wait()
+        ready.set()
+        await task
+
+    def target() -> None:
+        with contextlib.suppress(asyncio.CancelledError):
+            loop.run_until_complete(serve())
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    try:
+        assert ready.wait(10)
+        url = f"tcp:127.0.0.1:{server.bound_port}"
+        root = Path(__file__).resolve().parents[1]
+        assert main(["mission", "upload", str(root / "missions" / "square-5m.plan"), "--connect", url]) == 0
+        assert main(["mission", "download", str(tmp_path / "back.plan"), "--connect", url]) == 0
+        assert "uploaded 7 items" in capsys.readouterr().out
+        from cableflight.mission.files import read_mission
+
+        back, sent = read_mission(tmp_path / "back.plan"), read_mission(root / "missions" / "square-5m.plan")
+        assert back.items == sent.items and back.home == sent.home
+        assert main(["mission", "upload", str(root / "missions" / "nope.plan"), "--connect", url]) == 1
+        assert "mission file not found" in capsys.readouterr().err
+    finally:
+        loop.call_soon_threadsafe(lambda: [t.cancel() for t in asyncio.all_tasks(loop)])
+        thread.join(5)
+
+
+def test_mission_upload_to_nobody_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["mission", "upload", "missions/square-5m.plan", "--connect", "tcp:127.0.0.1:9",
+                 "--timeout", "0.5"]) == 1
+    err = capsys.readouterr().err.strip()
+    # The link logs its failed connect (a structured log line); the error itself is one line, no traceback.
+    assert err.splitlines()[-1] == "cableflight: error: tcp:127.0.0.1:9: no autopilot heartbeat within 0.5 s"
+    assert "Traceback" not in err
