@@ -20,6 +20,7 @@ __all__ = [
     "CameraConfig",
     "Config",
     "EstimatorConfig",
+    "MavlinkConfig",
     "MountConfig",
     "NmpcConfig",
     "VehicleConfig",
@@ -205,6 +206,31 @@ class NmpcConfig(_Section):
         return self.horizon_s / self.intervals
 
 
+class MavlinkConfig(_Section):
+    """The link to the autopilot."""
+
+    # As MAVProxy takes them: tcp:HOST:PORT (SITL), udpin:HOST:PORT, udpout:HOST:PORT, /dev/ttyTHS0,921600.
+    connect: str = "tcp:127.0.0.1:5760"
+    target_system: int = Field(default=1, ge=1, le=255)
+    # Attitude targets per second at most; ArduCopter's attitude loop runs at 400 Hz, the NMPC at 50-200 Hz.
+    max_rate_hz: float = Field(default=100.0, gt=0.0, le=1000.0)
+    # A file holding the 32-byte MAVLink 2 signing key (raw, or 64 hex digits); None: unsigned.
+    signing_key_file: str | None = None
+    # GUID_OPTIONS bit 3 on the vehicle: the thrust field is thrust, not a climb rate (read from the
+    # vehicle on connect too; this forces it).
+    thrust_as_thrust: bool = False
+
+    @model_validator(mode="after")
+    def _url_parses(self) -> Self:
+        from cableflight.mavlink.transport import LinkError, parse_endpoint
+
+        try:
+            parse_endpoint(self.connect)
+        except LinkError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+
 class Config(_Section):
     """The whole configuration file."""
 
@@ -214,6 +240,7 @@ class Config(_Section):
     estimator: EstimatorConfig = EstimatorConfig()
     vehicle: VehicleConfig = VehicleConfig()
     nmpc: NmpcConfig = NmpcConfig()
+    mavlink: MavlinkConfig = MavlinkConfig()
 
 
 def _where(loc: tuple[int | str, ...]) -> str:

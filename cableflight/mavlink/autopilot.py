@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from cableflight.config import MavlinkConfig
+from cableflight.errors import ConfigError
 from cableflight.logs import get_logger
 from cableflight.mavlink.ardupilot import GUID_OPTIONS_THRUST_AS_THRUST
 from cableflight.mavlink.attitude_target import AttitudeTarget, AttitudeTargetSender, ThrustMapping
@@ -79,6 +82,11 @@ class Autopilot:
                  clock_offset_ms=None if self.clock is None else self.clock.offset_ns / 1e6)
         self.configured.set()
 
+    @classmethod
+    def from_config(cls, config: MavlinkConfig, request_cable_truth: bool = False) -> Autopilot:
+        return cls(config.connect, config.target_system, config.max_rate_hz, _signing_key(config.signing_key_file),
+                   config.thrust_as_thrust, request_cable_truth)
+
     def stream(self, target: AttitudeTarget) -> None:
         """Send an attitude target now (rate-limited); the caller decides whether it may."""
         self.streaming = True
@@ -92,3 +100,22 @@ class Autopilot:
     def param_cache(self) -> dict[str, Any]:
         m = self.sender.mapping
         return {"WPNAV_SPEED_UP": m.speed_up_cm_s, "WPNAV_SPEED_DN": m.speed_dn_cm_s}
+
+
+def _signing_key(path: str | None) -> bytes | None:
+    """The 32-byte key from a file holding it raw or as 64 hex digits; ConfigError naming the file."""
+    if path is None:
+        return None
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"[mavlink] signing_key_file: {path}: {exc.strerror or exc}") from None
+    text = raw.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    if len(raw) == 32:
+        return raw
+    raise ConfigError(f"[mavlink] signing_key_file: {path}: need 32 raw bytes or 64 hex digits, got {len(raw)} bytes")
