@@ -314,7 +314,11 @@ class SimulatedCopter:
         if handler is None:
             return [self._ack(command, mav.MAV_RESULT_UNSUPPORTED, sysid, compid)]
         result, extra = handler()
-        return [self._ack(command, result, sysid, compid), *extra]
+        # Status texts first: ArduPilot says why (a PreArm failure) while handling, before it acks; messages
+        # asked for (REQUEST_MESSAGE) follow the ack.
+        texts = [m for m in extra if m.get_type() == "STATUSTEXT"]
+        rest = [m for m in extra if m.get_type() != "STATUSTEXT"]
+        return [*texts, self._ack(command, result, sysid, compid), *rest]
 
     def _version(self) -> Message:
         caps = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT

@@ -238,3 +238,41 @@ def test_signed_frames_carry_a_signature_the_peer_accepts() -> None:
     wrong.signing.secret_key = bytes(32)
     wrong.robust_parsing = True
     assert [m.get_type() for m in wrong.parse_buffer(frame) or []] in ([], ["BAD_DATA"])
+
+
+def test_delayed_answers_still_complete_commands() -> None:
+    async def body(r: Rig) -> None:
+        import time as _time
+
+        started = _time.monotonic()
+        await r.autopilot.commander.set_mode("GUIDED")
+        assert _time.monotonic() - started >= 0.3  # every answer arrived 0.3 s late, and was waited for
+
+    run(body, faults=VehicleFaults(delay_s=0.3))
+
+
+def test_a_refused_mission_reports_the_autopilots_reason() -> None:
+    from cableflight.mavlink.mission_transfer import MissionTransferError
+    from cableflight.mission.plan import MissionItem
+
+    async def body(r: Rig) -> None:
+        items = [MissionItem(0, 0, 16, x=47.39, y=8.54, z=488.0), MissionItem(1, 4, 16, x=47.39, y=8.54, z=10.0)]
+        with pytest.raises(MissionTransferError, match="mission upload refused: UNSUPPORTED_FRAME"):
+            await upload_mission(r.autopilot.link, items)
+
+    run(body)
+
+
+def test_battery_landed_state_and_status_texts_arrive() -> None:
+    async def body(r: Rig) -> None:
+        tm = r.autopilot.telemetry
+        await r.until(lambda: tm.battery_remaining_pct > 0 and math.isfinite(tm.battery_voltage_v), 10, "battery")
+        from pymavlink.dialects.v20 import ardupilotmega as mav
+
+        assert tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND and 19.0 < tm.battery_voltage_v < 25.3
+        await r.until(lambda: tm.ekf_position_ok, 10, "a position estimate")
+        with pytest.raises(CommandError, match=r"\(Arm: Mode not armable\)"):
+            await r.autopilot.commander.arm()  # in STABILIZE: refused with a status text
+        assert any("Mode not armable" in text for _, _, text in tm.status_texts)
+
+    run(body)
