@@ -20,6 +20,7 @@ __all__ = [
     "CameraConfig",
     "Config",
     "EstimatorConfig",
+    "FailsafeConfig",
     "MavlinkConfig",
     "MountConfig",
     "NmpcConfig",
@@ -231,6 +232,28 @@ class MavlinkConfig(_Section):
         return self
 
 
+class FailsafeConfig(_Section):
+    """Failsafe thresholds (mission/failsafe.py); each default's reason is in config.toml."""
+
+    predict_after_s: float = Field(default=0.015, gt=0.0)
+    no_swing_feedback_after_s: float = Field(default=0.5, gt=0.0)
+    hold_after_s: float = Field(default=3.0, gt=0.0)
+    min_quality: float = Field(default=0.3, ge=0.0, le=1.0)
+    max_cable_angle_rad: float = Field(default=0.5236, gt=0.0, lt=1.5)
+    max_nmpc_failures: int = Field(default=5, ge=1)
+    link_timeout_s: float = Field(default=3.0, gt=0.0)
+    return_below_pct: int = Field(default=25, ge=0, le=100)
+    land_below_pct: int = Field(default=12, ge=0, le=100)
+
+    @model_validator(mode="after")
+    def _tiers_in_order(self) -> Self:
+        if not self.predict_after_s < self.no_swing_feedback_after_s < self.hold_after_s:
+            raise ValueError("need predict_after_s < no_swing_feedback_after_s < hold_after_s")
+        if self.land_below_pct > self.return_below_pct:
+            raise ValueError("land_below_pct must not exceed return_below_pct (LAND is the later tier)")
+        return self
+
+
 class Config(_Section):
     """The whole configuration file."""
 
@@ -241,6 +264,7 @@ class Config(_Section):
     vehicle: VehicleConfig = VehicleConfig()
     nmpc: NmpcConfig = NmpcConfig()
     mavlink: MavlinkConfig = MavlinkConfig()
+    failsafe: FailsafeConfig = FailsafeConfig()
 
 
 def _where(loc: tuple[int | str, ...]) -> str:
