@@ -1,0 +1,194 @@
+"""The estimator in its own process: events in through the shared-memory ring, estimates out.
+
+The daemon's event loop must never wait on the estimator, and the estimator must never wait on the GIL
+the control loop holds: so it runs in a separate process (spawned, not forked: the parent has threads).
+Events cross by `EventRing` (no pickling of event data); attitude samples (tens per second) and estimates
+(one per update, with the newest event time behind each) cross by small bounded queues. Each full queue
+drops and counts, so a stalled side never blocks the other. An update at t is run once an event newer
+than t has arrived, so every event up to t is in it, as in the offline `estimate_recording`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import queue
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cableflight.config import Config
+from cableflight.estimation.attitude import AttitudeTrack
+from cableflight.estimation.pipeline import CableEstimate, CableEstimator
+from cableflight.events.ring import EventRing, RingHandle
+from cableflight.events.types import EVENT_DTYPE, EventArray
+
+__all__ = ["EstimatorWorker", "TimedEstimate", "WorkerStats"]
+
+ATTITUDE_QUEUE = 512
+RESULT_QUEUE = 512
+ATTITUDE_HISTORY = 2000  # samples kept: 20 s at 100 Hz, far more than the Bezier's 0.5 s look-back
+IDLE_SLEEP_S = 0.0005
+_UPDATES, _RESULTS_DROPPED, _HEARTBEAT_NS = 0, 1, 2
+
+
+@dataclass(frozen=True, slots=True)
+class TimedEstimate:
+    """An estimate and the newest event time (us) that went into it: the age of what the NMPC sees."""
+
+    estimate: CableEstimate
+    newest_event_t_us: int
+
+
+@dataclass(frozen=True, slots=True)
+class WorkerStats:
+    updates: int
+    results_dropped: int
+    events_dropped: int
+    attitude_dropped: int
+    heartbeat_age_s: float
+    restarts: int
+
+
+@dataclass(frozen=True, slots=True)
+class _Channels:
+    ring: RingHandle
+    attitude: Any
+    results: Any
+    stop: Any
+    counters: Any
+
+
+def _run(config: Config, channels: _Channels) -> None:
+    """The worker process's body."""
+    ring = EventRing.attach(channels.ring)
+    estimator = CableEstimator(config)
+    period = estimator.update_period_us
+    samples: deque[tuple[int, float, float, float]] = deque(maxlen=ATTITUDE_HISTORY)
+    track = AttitudeTrack.level()
+    pending: EventArray = np.empty(0, dtype=EVENT_DTYPE)
+    next_update: int | None = None
+    try:
+        while not channels.stop.is_set():
+            channels.counters[_HEARTBEAT_NS] = time.monotonic_ns()
+            if _drain_attitude(channels.attitude, samples):
+                t, r, p, y = (np.array(c) for c in zip(*samples, strict=True))
+                track = AttitudeTrack.from_samples(t, r, p, y)
+            new = ring.read()
+            if len(new) == 0:
+                time.sleep(IDLE_SLEEP_S)
+                continue
+            pending = np.concatenate([pending, new]) if len(pending) else new
+            if next_update is None:
+                first = int(pending["t"][0])
+                next_update = first - first % period + period
+            newest = int(pending["t"][-1])
+            while next_update < newest:
+                cut = int(np.searchsorted(pending["t"], next_update, side="right"))
+                batch, pending = pending[:cut], pending[cut:]
+                estimate = estimator.update(batch, next_update, track)
+                newest_in = int(batch["t"][-1]) if len(batch) else next_update
+                _offer(channels.results, TimedEstimate(estimate, newest_in), channels.counters)
+                channels.counters[_UPDATES] += 1
+                next_update += period
+    finally:
+        ring.close()
+
+
+def _drain_attitude(q: Any, samples: deque[tuple[int, float, float, float]]) -> bool:
+    got = False
+    while True:
+        try:
+            samples.append(q.get_nowait())
+        except queue.Empty:
+            return got
+        got = True
+
+
+def _offer(q: Any, item: TimedEstimate, counters: Any) -> None:
+    try:
+        q.put_nowait(item)
+    except queue.Full:
+        counters[_RESULTS_DROPPED] += 1
+
+
+class EstimatorWorker:
+    """Parent side: start, feed, collect, watch and restart the estimator process."""
+
+    def __init__(self, config: Config, ring_capacity: int = 1 << 22) -> None:
+        self.config = config
+        self._ctx = mp.get_context("spawn")
+        self.ring = EventRing.create(ring_capacity)
+        self._process: Any = None
+        self._channels: _Channels | None = None
+        self.restarts = -1
+        self.attitude_dropped = 0
+
+    def start(self) -> None:
+        """Start (or restart, after a crash) the worker with a fresh estimator and queues."""
+        self.stop()
+        counters = self._ctx.Array("q", 3, lock=False)
+        counters[_HEARTBEAT_NS] = time.monotonic_ns()
+        self._channels = _Channels(self.ring.handle, self._ctx.Queue(ATTITUDE_QUEUE), self._ctx.Queue(RESULT_QUEUE),
+                                   self._ctx.Event(), counters)
+        self._process = self._ctx.Process(target=_run, args=(self.config, self._channels), name="cable-estimator",
+                                          daemon=True)
+        self._process.start()
+        self.restarts += 1
+
+    @property
+    def alive(self) -> bool:
+        return self._process is not None and self._process.is_alive()
+
+    def write_events(self, events: EventArray) -> int:
+        """Hand events over (never blocks); returns how many old ones a full ring dropped."""
+        return self.ring.write(events)
+
+    def send_attitude(self, t_us: int, roll: float, pitch: float, yaw: float) -> None:
+        if self._channels is None:
+            return
+        try:
+            self._channels.attitude.put_nowait((int(t_us), float(roll), float(pitch), float(yaw)))
+        except queue.Full:
+            self.attitude_dropped += 1
+
+    def estimates(self, max_items: int = 1000) -> list[TimedEstimate]:
+        """Everything the worker has produced since the last call (never blocks)."""
+        out: list[TimedEstimate] = []
+        if self._channels is None:
+            return out
+        while len(out) < max_items:
+            try:
+                out.append(self._channels.results.get_nowait())
+            except (queue.Empty, EOFError, OSError):
+                break
+        return out
+
+    def stats(self) -> WorkerStats:
+        c = self._channels.counters if self._channels is not None else [0, 0, time.monotonic_ns()]
+        return WorkerStats(int(c[_UPDATES]), int(c[_RESULTS_DROPPED]), self.ring.stats().dropped, self.attitude_dropped,
+                           (time.monotonic_ns() - int(c[_HEARTBEAT_NS])) / 1e9, max(self.restarts, 0))
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Ask the worker to stop, then make it."""
+        if self._process is None:
+            return
+        if self._channels is not None:
+            self._channels.stop.set()
+        self._process.join(timeout_s)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join(timeout_s)
+        if self._channels is not None:
+            for q in (self._channels.attitude, self._channels.results):
+                with contextlib.suppress(OSError, ValueError):
+                    q.cancel_join_thread()
+                    q.close()
+        self._process = None
+
+    def close(self) -> None:
+        self.stop()
+        self.ring.close()

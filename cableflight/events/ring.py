@@ -1,0 +1,137 @@
+"""A shared-memory ring of events between two processes: the event source writes, the estimator reads.
+
+Single producer, single consumer. Events are copied in and out as whole numpy slices (no per-event work,
+no pickling). The counters live in shared memory too and change only under a lock, which also orders the
+data writes before the counter update on weakly ordered CPUs (the Jetson's ARM cores). When the reader
+falls behind by more than the capacity, the writer overwrites the oldest events and counts them as
+dropped: a burst costs old events, never memory or the writer's time.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import dataclass
+from multiprocessing import shared_memory
+from typing import Any
+
+import numpy as np
+
+from cableflight.events.types import EVENT_DTYPE, EventArray
+
+__all__ = ["EventRing", "RingHandle", "RingStats"]
+
+_WRITE, _READ, _DROPPED = 0, 1, 2  # int64 counters in the header: events written, read, dropped (all time)
+_HEADER_BYTES = 64
+
+
+@dataclass(frozen=True, slots=True)
+class RingHandle:
+    """What a child process needs to attach to the ring (picklable)."""
+
+    name: str
+    capacity: int
+    lock: Any
+
+
+@dataclass(frozen=True, slots=True)
+class RingStats:
+    written: int
+    read: int
+    dropped: int
+
+    @property
+    def backlog(self) -> int:
+        return self.written - self.read
+
+
+class EventRing:
+    """Create with `EventRing.create(capacity)`; attach in another process with `EventRing.attach(handle)`."""
+
+    def __init__(self, shm: shared_memory.SharedMemory, capacity: int, lock: Any, owner: bool) -> None:
+        self._shm, self.capacity, self._lock, self._owner = shm, capacity, lock, owner
+        buf = shm.buf
+        if buf is None:
+            raise ValueError(f"shared memory {shm.name} is closed")
+        self._counters = np.ndarray((3,), dtype=np.int64, buffer=buf[:24])
+        self._events = np.ndarray((capacity,), dtype=EVENT_DTYPE, buffer=buf[_HEADER_BYTES:])
+
+    @classmethod
+    def create(cls, capacity: int) -> EventRing:
+        if capacity <= 0:
+            raise ValueError(f"ring capacity must be positive, got {capacity}")
+        size = _HEADER_BYTES + capacity * EVENT_DTYPE.itemsize
+        shm = shared_memory.SharedMemory(create=True, size=size)
+        ring = cls(shm, capacity, mp.get_context("spawn").Lock(), owner=True)
+        ring._counters[:] = 0
+        return ring
+
+    @classmethod
+    def attach(cls, handle: RingHandle) -> EventRing:
+        return cls(shared_memory.SharedMemory(name=handle.name), handle.capacity, handle.lock, owner=False)
+
+    @property
+    def handle(self) -> RingHandle:
+        return RingHandle(self._shm.name, self.capacity, self._lock)
+
+    def stats(self) -> RingStats:
+        with self._lock:
+            written, read, dropped = (int(v) for v in self._counters)
+        return RingStats(written, read, dropped)
+
+    def write(self, events: EventArray) -> int:
+        """Append events (oldest first); returns how many events (older ones, or the oldest of these) were lost."""
+        total = len(events)
+        if total == 0:
+            return 0
+        skipped = max(0, total - self.capacity)  # only the newest `capacity` can be kept
+        events = events[skipped:]
+        n = len(events)
+        with self._lock:
+            # Reserve before copying: the reader must learn that old events are about to be overwritten
+            # before the first byte of them is, or it could return half-overwritten ones.
+            written, read = int(self._counters[_WRITE]), int(self._counters[_READ])
+            start = written + skipped
+            new_read = max(read, start + n - self.capacity)
+            lost = (written - read) + total - (start + n - new_read)
+            self._counters[_READ] = new_read
+            self._counters[_DROPPED] += lost
+        self._copy_in(start, events)
+        with self._lock:
+            self._counters[_WRITE] = start + n
+        return lost
+
+    def read(self, max_events: int | None = None) -> EventArray:
+        """Everything not read yet (a copy), oldest first, up to max_events."""
+        with self._lock:
+            written, start = int(self._counters[_WRITE]), int(self._counters[_READ])
+        end = written if max_events is None else min(written, start + max_events)
+        out = self._copy_out(start, end)
+        with self._lock:
+            # The writer may have lapped us while we copied: what it overwrote is not ours to return.
+            now_read = int(self._counters[_READ])
+            if now_read > start:
+                out = out[min(now_read - start, len(out)):]
+                start = now_read
+            self._counters[_READ] = max(start + len(out), now_read)
+        return out
+
+    def _copy_in(self, start: int, events: EventArray) -> None:
+        i = start % self.capacity
+        first = min(len(events), self.capacity - i)
+        self._events[i : i + first] = events[:first]
+        self._events[: len(events) - first] = events[first:]
+
+    def _copy_out(self, start: int, end: int) -> EventArray:
+        n = end - start
+        if n <= 0:
+            return np.empty(0, dtype=EVENT_DTYPE)
+        i = start % self.capacity
+        first = min(n, self.capacity - i)
+        return np.concatenate([self._events[i : i + first], self._events[: n - first]])
+
+    def close(self) -> None:
+        """Detach; the creator also frees the memory."""
+        del self._counters, self._events
+        self._shm.close()
+        if self._owner:
+            self._shm.unlink()

@@ -1,0 +1,73 @@
+"""The shared-memory event ring: order, wrap-around, drop-oldest, and a real second process."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cableflight.events.ring import EventRing, RingHandle
+from cableflight.events.types import EVENT_DTYPE
+
+
+def _events(start: int, n: int) -> np.ndarray:
+    e = np.zeros(n, dtype=EVENT_DTYPE)
+    e["t"] = np.arange(start, start + n)
+    e["x"] = e["t"] % 346
+    e["y"] = e["t"] % 260
+    e["p"] = e["t"] % 2
+    return e
+
+
+@settings(max_examples=60, deadline=None)
+@given(capacity=st.integers(1, 64), ops=st.lists(st.tuples(st.booleans(), st.integers(0, 80)), max_size=30))
+def test_reads_return_the_newest_unread_in_order_and_count_the_rest(capacity: int,
+                                                                   ops: list[tuple[bool, int]]) -> None:
+    ring = EventRing.create(capacity)
+    try:
+        written, got = 0, []
+        for is_write, n in ops:
+            if is_write:
+                ring.write(_events(written, n))
+                written += n
+            else:
+                got.append(ring.read(n or None))
+        got.append(ring.read())
+        t = np.concatenate([g["t"] for g in got]) if got else np.empty(0)
+        assert np.all(np.diff(t) > 0)  # oldest first, no repeats
+        stats = ring.stats()
+        assert stats.written == written and len(t) + stats.dropped == written  # every event read or counted
+        if len(t):
+            assert t[-1] == written - 1  # the newest always survives
+        np.testing.assert_array_equal(np.concatenate(got) if got else _events(0, 0), _events(0, written)[t])
+    finally:
+        ring.close()
+
+
+def _producer(handle: RingHandle, total: int, chunk: int) -> None:
+    ring = EventRing.attach(handle)
+    for start in range(0, total, chunk):
+        ring.write(_events(start, min(chunk, total - start)))
+    ring.close()
+
+
+def test_across_processes_nothing_is_corrupted() -> None:
+    ring = EventRing.create(5000)
+    try:
+        ctx = mp.get_context("spawn")
+        proc = ctx.Process(target=_producer, args=(ring.handle, 300_000, 1000))
+        proc.start()
+        chunks = []
+        while proc.is_alive() or ring.stats().backlog:
+            chunks.append(ring.read())
+        proc.join()
+        chunks.append(ring.read())
+        got = np.concatenate(chunks)
+        assert np.all(np.diff(got["t"]) > 0)
+        # Whatever arrived is exactly what was written at those positions (no torn copies).
+        np.testing.assert_array_equal(got, _events(0, 300_000)[got["t"]])
+        assert len(got) + ring.stats().dropped == 300_000
+    finally:
+        ring.close()
