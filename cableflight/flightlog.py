@@ -1,0 +1,129 @@
+"""The flight log: one JSON object per line (estimates, commands, telemetry, transitions), rotated by size.
+
+Written so that a crash or `kill -9` loses at most the last `flush_interval_s` (default 0.5 s): records
+are buffered in the process and handed to the kernel at least that often (what the kernel has survives
+the process); an fsync every `sync_interval_s` bounds the loss on power failure too. A reader skips a
+last line cut short by the kill and says how many lines it skipped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = ["FlightLog", "LogContents", "read_flight_log"]
+
+
+class FlightLog:
+    """Append records to `directory/flight-<start>-<n>.jsonl`; a new file past `max_bytes`."""
+
+    def __init__(self, directory: Path, max_bytes: int = 64 << 20, flush_interval_s: float = 0.5,
+                 sync_interval_s: float = 5.0, clock: Any = time.monotonic) -> None:
+        self.directory = directory
+        self.max_bytes, self.flush_interval_s, self.sync_interval_s = max_bytes, flush_interval_s, sync_interval_s
+        self._clock = clock
+        self._stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        self._index = 0
+        self._file: IO[str] | None = None
+        self._bytes = 0
+        self._last_flush = self._last_sync = clock()
+        directory.mkdir(parents=True, exist_ok=True)
+        self._open_next()
+
+    @property
+    def path(self) -> Path:
+        return self.directory / f"flight-{self._stamp}-{self._index:03d}.jsonl"
+
+    def _open_next(self) -> None:
+        if self._file is not None:
+            self._close_file()
+        self._index += 1
+        self._file = self.path.open("a", encoding="utf-8", buffering=1 << 16)
+        self._bytes = self.path.stat().st_size
+
+    def write(self, kind: str, **fields: Any) -> None:
+        """One record; `t_s` (the log's clock) and `kind` are added. NaN and inf are written as null."""
+        if self._file is None:
+            raise ValueError(f"flight log {self.path} is closed")
+        record = {"t_s": round(self._clock(), 6), "kind": kind, **{k: _finite(v) for k, v in fields.items()}}
+        line = json.dumps(record, default=_jsonable, allow_nan=False) + "\n"
+        self._file.write(line)
+        self._bytes += len(line)
+        now = self._clock()
+        if now - self._last_flush >= self.flush_interval_s:
+            self.flush(sync=now - self._last_sync >= self.sync_interval_s)
+        if self._bytes >= self.max_bytes:
+            self._open_next()
+
+    def flush(self, sync: bool = False) -> None:
+        """Hand buffered records to the kernel (survives kill -9); with sync, to the disk (survives power loss)."""
+        if self._file is None:
+            return
+        self._file.flush()
+        self._last_flush = self._clock()
+        if sync:
+            os.fsync(self._file.fileno())
+            self._last_sync = self._last_flush
+
+    def _close_file(self) -> None:
+        if self._file is None:
+            return
+        self.flush(sync=True)
+        self._file.close()
+        self._file = None
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._close_file()
+
+
+def _jsonable(value: Any) -> Any:
+    """numpy scalars and arrays, enums, and non-finite floats (as null) in a JSON record."""
+    if hasattr(value, "tolist"):
+        return _finite(value.tolist())
+    if hasattr(value, "value"):
+        return value.value
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    return value
+
+
+@dataclass(frozen=True, slots=True)
+class LogContents:
+    records: list[dict[str, Any]]
+    skipped_lines: int
+    files: list[Path]
+
+
+def read_flight_log(directory: Path) -> LogContents:
+    """Every record of every file in the directory, in order; cut or corrupt lines are skipped and counted."""
+    files = sorted(directory.glob("flight-*.jsonl"))
+    records, skipped = [], 0
+    for path in files:
+        for line in _lines(path):
+            try:
+                records.append(json.loads(line))
+            except json.JSONDecodeError:
+                skipped += 1
+    return LogContents(records, skipped, files)
+
+
+def _lines(path: Path) -> Iterator[str]:
+    with path.open("r", encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            if line.strip():
+                yield line

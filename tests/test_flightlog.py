@@ -1,0 +1,51 @@
+"""The flight log loses at most the last half second to kill -9, and rotates by size."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cableflight.flightlog import FlightLog, read_flight_log
+
+WRITER = """
+import sys, time
+from pathlib import Path
+from cableflight.flightlog import FlightLog
+log = FlightLog(Path(sys.argv[1]), flush_interval_s=0.5)
+i = 0
+while True:
+    log.write("estimate", i=i, wall=time.time())
+    i += 1
+    time.sleep(0.001)
+"""
+
+
+def test_kill_9_loses_at_most_the_last_half_second(tmp_path: Path) -> None:
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(tmp_path)])
+    time.sleep(2.5)
+    killed_at = time.time()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(5)
+    contents = read_flight_log(tmp_path)
+    assert contents.records and contents.skipped_lines <= 1  # at most the line the kill cut
+    indices = [r["i"] for r in contents.records]
+    assert indices == list(range(len(indices)))  # nothing missing before the last record
+    assert killed_at - contents.records[-1]["wall"] < 0.6
+
+
+def test_rotation_non_finite_values_and_numpy(tmp_path: Path) -> None:
+    log = FlightLog(tmp_path, max_bytes=2000)
+    for i in range(100):
+        log.write("telemetry", i=i, position=np.array([1.0, math.nan, 3.0]), cable=float("inf"))
+    log.close()
+    contents = read_flight_log(tmp_path)
+    assert len(contents.files) > 3 and [r["i"] for r in contents.records] == list(range(100))
+    assert contents.records[0]["position"] == [1.0, None, 3.0] and contents.records[0]["cable"] is None
+    assert all(json.loads(line) for f in contents.files for line in f.read_text().splitlines())
