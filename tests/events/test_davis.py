@@ -1,0 +1,122 @@
+"""The DAVIS 346 driver against a fake device behind pyusb's backend interface (the real usb.core runs)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from cableflight.events.davis import (
+    CHIP,
+    DAVIS346_DEFAULT_BIASES,
+    DVS,
+    DVS_RUN,
+    MUX,
+    MUX_RUN,
+    MUX_RUN_CHIP,
+    MUX_TIMESTAMP_RESET,
+    MUX_TIMESTAMP_RUN,
+    USB,
+    USB_RUN,
+    DavisCamera,
+    DavisError,
+    coarse_fine,
+    find_davis,
+)
+from cableflight.events.davis_words import encode_events
+from cableflight.events.types import EVENT_DTYPE
+from tests.fakes.davis_usb import FakeDavis, FakeDavisBackend
+
+
+def _camera(device: FakeDavis) -> DavisCamera:
+    return DavisCamera(find_davis(backend=FakeDavisBackend(device)), sleep=lambda _s: None)
+
+
+def test_finds_checks_and_reads_the_sensor() -> None:
+    device = FakeDavis(serial="00000499")
+    assert find_davis("00000499", backend=FakeDavisBackend(device)) is not None
+    camera = _camera(device)  # held: pyusb releases the interface when its Device object goes away
+    info = camera.open()
+    assert (info.width, info.height, info.serial, info.logic_version) == (346, 260, "00000499", 18)
+    assert device.claimed == {0} and device.configuration == 1
+
+
+@pytest.mark.parametrize(
+    ("device", "message"),
+    [(FakeDavis(firmware=5), "firmware 5, need 6"), (FakeDavis(logic_version=17), "logic 17.1, need 18.1")],
+)
+def test_wrong_firmware_or_logic_is_one_clear_error(device: FakeDavis, message: str) -> None:
+    with pytest.raises(DavisError, match=message):
+        _camera(device).open()
+
+
+def test_missing_device_and_wrong_serial() -> None:
+    gone = FakeDavis()
+    gone.unplug()
+    with pytest.raises(DavisError, match=r"no DAVIS 346 found \(USB 152a:841a\)"):
+        find_davis(backend=FakeDavisBackend(gone))
+    with pytest.raises(DavisError, match="no DAVIS 346 with serial 'X'"):
+        find_davis("X", backend=FakeDavisBackend(FakeDavis()))
+
+
+def test_configuration_and_the_start_sequence_as_libcaer_sends_them() -> None:
+    device = FakeDavis()
+    camera = _camera(device)
+    camera.open()
+    camera.configure()
+    camera.start(lambda _e: None)
+    camera.stop()
+    writes = device.writes()
+    biases = {p: v for m, p, v in writes if m == CHIP}
+    assert biases == DAVIS346_DEFAULT_BIASES
+    assert biases[10] == coarse_fine(4, 39) == 0x427F  # DIFFBN: coarse 4, fine 39, n-type, enabled, normal
+    order = [(m, p, v) for m, p, v in writes if (m, p) in
+             {(MUX, MUX_RUN_CHIP), (USB, USB_RUN), (MUX, MUX_TIMESTAMP_RUN), (MUX, MUX_RUN), (DVS, DVS_RUN),
+              (MUX, MUX_TIMESTAMP_RESET)} and v == 1]
+    assert order[:6] == [(MUX, MUX_RUN_CHIP, 1), (USB, USB_RUN, 1), (MUX, MUX_TIMESTAMP_RUN, 1), (MUX, MUX_RUN, 1),
+                         (DVS, DVS_RUN, 1), (MUX, MUX_TIMESTAMP_RESET, 1)]
+    assert device.registers[(DVS, DVS_RUN)] == 0 and device.registers[(MUX, MUX_RUN_CHIP)] == 0  # stopped
+
+
+def test_streams_events_through_split_transfers_and_garbage() -> None:
+    rng = np.random.default_rng(5)
+    events = np.zeros(20_000, dtype=EVENT_DTYPE)
+    events["t"] = np.sort(rng.integers(0, 3_000_000, len(events)))
+    events["x"], events["y"], events["p"] = rng.integers(0, 346, len(events)), rng.integers(0, 260, len(events)), \
+        rng.integers(0, 2, len(events))
+    raw = encode_events(events)
+    device = FakeDavis()
+    got: list[np.ndarray] = []
+    camera = _camera(device)
+    camera.start(got.append)
+    pos = 0
+    for size in rng.integers(1, 20_000, 10_000):  # odd sizes: words split across transfers
+        device.feed(raw[pos : pos + int(size)])
+        pos += int(size)
+        if pos >= len(raw):
+            break
+    deadline = time.monotonic() + 10
+    while sum(len(g) for g in got) < len(events) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    camera.stop()
+    np.testing.assert_array_equal(np.concatenate(got), events)
+
+
+def test_unplugging_mid_stream_is_reported_and_keeps_what_arrived() -> None:
+    device = FakeDavis()
+    got: list[np.ndarray] = []
+    camera = _camera(device)
+    camera.start(got.append)
+    events = np.zeros(100, dtype=EVENT_DTYPE)
+    events["t"] = np.arange(100)
+    device.feed(encode_events(events))
+    deadline = time.monotonic() + 5
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.01)
+    device.unplug()
+    while camera.streaming and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not camera.streaming and isinstance(camera.error, DavisError) and "read failed" in str(camera.error)
+    assert sum(len(g) for g in got) == 100
+    camera.stop()  # a gone device: stopping is quiet
