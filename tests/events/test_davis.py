@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import numpy as np
@@ -120,3 +121,48 @@ def test_unplugging_mid_stream_is_reported_and_keeps_what_arrived() -> None:
     assert not camera.streaming and isinstance(camera.error, DavisError) and "read failed" in str(camera.error)
     assert sum(len(g) for g in got) == 100
     camera.stop()  # a gone device: stopping is quiet
+
+
+def test_the_source_reconnects_after_an_unplug() -> None:
+    import asyncio
+
+    from cableflight.events.davis_source import DavisSource, SourceState
+
+    device = FakeDavis()
+    got: list[np.ndarray] = []
+
+    def open_camera() -> DavisCamera:
+        return _camera(device)
+
+    async def body() -> None:
+        source = DavisSource(open_camera, got.append, backoff_max_s=0.5)
+        task = asyncio.create_task(source.run())
+        one = np.zeros(50, dtype=EVENT_DTYPE)
+        one["t"] = np.arange(50)
+        while source.state is not SourceState.STREAMING:
+            await asyncio.sleep(0.01)
+        device.feed(encode_events(one))
+        while source.events_delivered < 50:
+            await asyncio.sleep(0.01)
+        device.unplug()
+        while source.state is not SourceState.RECONNECTING:
+            await asyncio.sleep(0.01)
+        assert source.last_error is not None  # "read failed", then "no DAVIS 346 found" while it is away
+        await asyncio.sleep(1.2)  # a few failed attempts while it is gone
+        device.unplugged = False  # plugged back in
+        while source.state is not SourceState.STREAMING:
+            await asyncio.sleep(0.01)
+        device.feed(encode_events(one))
+        while source.events_delivered < 100:
+            await asyncio.sleep(0.01)
+        assert source.reconnects == 1 and source.clock.ready
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        assert source.state is SourceState.STOPPED
+
+    async def bounded() -> None:
+        async with asyncio.timeout(20):
+            await body()
+
+    asyncio.run(bounded())
