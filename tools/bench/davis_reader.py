@@ -21,9 +21,9 @@ from davis_decode import synthetic
 from record import append_section
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-from cableflight.events.davis import DavisCamera, find_davis  # noqa: E402
-from cableflight.events.davis_words import encode_events  # noqa: E402
-from tests.fakes.davis_usb import FakeDavis, FakeDavisBackend  # noqa: E402
+from cableflight.events.davis import DavisCamera, find_davis
+from cableflight.events.davis_words import encode_events
+from tests.fakes.davis_usb import FakeDavis, FakeDavisBackend
 
 
 def run(rate_mevs: float, seconds: float) -> dict[str, float]:
