@@ -73,6 +73,7 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_study(sub)
     _add_sitl(sub)
     _add_mission(sub)
+    _add_events(sub)
     return parser
 
 
@@ -115,6 +116,18 @@ def _add_mission(sub: Any) -> None:
     download.add_argument("--timeout", type=_positive_float, default=10.0, metavar="S")
 
 
+def _add_events(sub: Any) -> None:
+    events = sub.add_parser("events", help="event files: info, convert")
+    verbs = events.add_subparsers(dest="events", required=True, parser_class=_Parser)
+    info = verbs.add_parser("info", help="format, resolution, count, duration, rates, polarity balance")
+    info.add_argument("file", type=Path, metavar="FILE")
+    convert = verbs.add_parser("convert", help="convert between event formats (the output's suffix decides)")
+    convert.add_argument("input", type=Path, metavar="IN")
+    convert.add_argument("output", type=Path, metavar="OUT")
+    convert.add_argument("--width", type=int, default=346, help="when the input does not state it")
+    convert.add_argument("--height", type=int, default=260)
+
+
 def _port(text: str) -> int:
     try:
         value = int(text)
@@ -139,7 +152,14 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
     from cableflight import commands
 
     return {"simulate-events": commands.simulate_events, "estimate": commands.estimate, "demo": commands.demo,
-            "study": commands.study_feedback, "sitl": commands.sitl, "mission": _mission_command}
+            "study": commands.study_feedback, "sitl": commands.sitl, "mission": _mission_command,
+            "events": _events_command}
+
+
+def _events_command(args: argparse.Namespace) -> int:
+    from cableflight import commands
+
+    return {"info": commands.events_info, "convert": commands.events_convert}[args.events](args)
 
 
 def _mission_command(args: argparse.Namespace) -> int:

@@ -34,6 +34,8 @@ __all__ = [
     "EstimateRun",
     "demo",
     "estimate",
+    "events_convert",
+    "events_info",
     "mission_download",
     "mission_show",
     "mission_upload",
@@ -332,3 +334,23 @@ def _with_autopilot(url: str, timeout_s: float, job: Any) -> Any:
         if isinstance(first, CableflightError):
             raise first from None
         raise
+
+
+def events_info(args: argparse.Namespace) -> int:
+    """cableflight events info FILE."""
+    from cableflight.events.summary import summarise
+
+    for line in summarise(read_events(args.file)).lines():
+        print(line)
+    return 0
+
+
+def events_convert(args: argparse.Namespace) -> int:
+    """cableflight events convert IN OUT: any readable format to any writable one (by OUT's suffix)."""
+    from cableflight.events.formats import write_events
+
+    recording = read_events(args.input)
+    width, height = recording.width or args.width, recording.height or args.height
+    write_events(args.output, recording.events, width, height)
+    print(f"{len(recording.events):,} events: {args.input} ({recording.format}) -> {args.output}")
+    return 0

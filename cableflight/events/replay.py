@@ -1,0 +1,52 @@
+"""A recording played back as a live source: paced in real time (or `speed` times faster), from an offset.
+
+Events are delivered in batches every `batch_ms` of recording time, each when its time has come on the
+wall clock, so the daemon and the estimator see a file as they would see the camera. Lateness (the
+consumer was slow) is not caught up by skipping: the replay falls behind and says so in `lag_s`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from cableflight.events.types import EventArray
+
+__all__ = ["ReplaySource"]
+
+
+class ReplaySource:
+    def __init__(self, events: EventArray, on_events: Callable[[EventArray], None], speed: float = 1.0,
+                 start_offset_s: float = 0.0, batch_ms: float = 1.0) -> None:
+        if speed <= 0:
+            raise ValueError(f"replay speed must be positive, got {speed}")
+        self._events, self._on_events = events, on_events
+        self.speed, self.batch_us = speed, max(1, round(batch_ms * 1000))
+        t0 = int(events["t"][0]) if len(events) else 0
+        self.start_us = t0 + round(start_offset_s * 1e6)
+        self.delivered = 0
+        self.lag_s = 0.0
+        self.done = asyncio.Event()
+
+    async def run(self) -> None:
+        t = self._events["t"]
+        lo = int(np.searchsorted(t, self.start_us))
+        wall0 = time.monotonic()
+        edge = self.start_us
+        while lo < len(t):
+            edge += self.batch_us
+            hi = int(np.searchsorted(t, edge))
+            due = wall0 + (edge - self.start_us) / 1e6 / self.speed
+            wait = due - time.monotonic()
+            if wait > 0:
+                await asyncio.sleep(wait)
+            else:
+                self.lag_s = -wait
+            if hi > lo:
+                self._on_events(self._events[lo:hi])
+                self.delivered += hi - lo
+                lo = hi
+        self.done.set()

@@ -1,0 +1,61 @@
+"""Replay paced as live (speed, offset), the recording summary, and `events info` / `events convert`."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cableflight.cli import main
+from cableflight.events.formats import read_events, write_events
+from cableflight.events.replay import ReplaySource
+from cableflight.events.summary import summarise
+from cableflight.events.types import EVENT_DTYPE, Recording
+
+
+def _events(seconds: float, rate: float) -> np.ndarray:
+    n = int(seconds * rate)
+    e = np.zeros(n, dtype=EVENT_DTYPE)
+    e["t"] = np.linspace(0, seconds * 1e6, n, endpoint=False).astype(np.int64)
+    e["x"], e["y"], e["p"] = np.arange(n) % 346, np.arange(n) % 260, np.arange(n) % 4 == 0
+    return e
+
+
+@pytest.mark.parametrize(("speed", "offset_s", "expected_wall_s"), [(1.0, 0.0, 0.6), (4.0, 0.0, 0.15),
+                                                                     (1.0, 0.3, 0.3)])
+def test_replay_is_paced_by_the_recordings_clock(speed: float, offset_s: float, expected_wall_s: float) -> None:
+    events = _events(0.6, 50_000)
+    got: list[np.ndarray] = []
+
+    async def body() -> float:
+        source = ReplaySource(events, got.append, speed=speed, start_offset_s=offset_s)
+        started = time.monotonic()
+        await source.run()
+        return time.monotonic() - started
+
+    wall = asyncio.run(body())
+    assert wall == pytest.approx(expected_wall_s, abs=0.08)
+    delivered = np.concatenate(got)
+    np.testing.assert_array_equal(delivered, events[events["t"] >= offset_s * 1e6])
+
+
+def test_summary_of_a_recording() -> None:
+    s = summarise(Recording(_events(2.0, 100_000), 346, 260, "npz"))
+    assert s.events == 200_000 and s.duration_s == pytest.approx(2.0, abs=1e-4)
+    assert s.mean_rate_ev_s == pytest.approx(100_000, rel=1e-3) and s.peak_rate_ev_s == pytest.approx(100_000, rel=0.01)
+    assert s.on_fraction == pytest.approx(0.25)
+
+
+def test_events_info_and_convert_commands(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    src = tmp_path / "e.npz"
+    write_events(src, _events(0.5, 20_000), 346, 260)
+    assert main(["events", "info", str(src)]) == 0
+    out = capsys.readouterr().out
+    assert "events       10,000" in out and "346x260" in out and "25.0 % ON" in out
+    assert main(["events", "convert", str(src), str(tmp_path / "e.txt")]) == 0
+    np.testing.assert_array_equal(read_events(tmp_path / "e.txt").events, read_events(src).events)
+    assert main(["events", "info", str(tmp_path / "missing.h5")]) == 1
+    assert "missing.h5" in capsys.readouterr().err
