@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cableflight.errors import InputFileError
+from cableflight.events.formats.aedat import looks_like, read_aedat2, read_aedat31
 from cableflight.events.formats.hdf5 import read_hdf5, write_hdf5
 from cableflight.events.formats.npz import read_npz, write_npz
 from cableflight.events.formats.text import read_text, write_text
@@ -22,13 +23,15 @@ class EventFormat:
     name: str
     suffixes: tuple[str, ...]
     read: Callable[[Path], Recording]
-    write: Callable[[Path, EventArray, int, int], None]
+    write: Callable[[Path, EventArray, int, int], None] | None  # None: read-only
 
 
 FORMATS: dict[str, EventFormat] = {
     "npz": EventFormat("npz", (".npz",), read_npz, write_npz),
     "hdf5": EventFormat("hdf5", (".h5", ".hdf5"), read_hdf5, write_hdf5),
     "text": EventFormat("text", (".txt", ".csv"), read_text, write_text),
+    "aedat3.1": EventFormat("aedat3.1", (".aedat",), read_aedat31, None),
+    "aedat2": EventFormat("aedat2", (".aedat", ".dat"), read_aedat2, None),
 }
 
 _MAGIC = ((b"PK\x03\x04", "npz"), (b"\x89HDF\r\n\x1a\n", "hdf5"))
@@ -46,6 +49,8 @@ def detect_format(path: Path) -> str:
     for magic, name in _MAGIC:
         if head.startswith(magic):
             return name
+    if (aedat := looks_like(head)) is not None:
+        return aedat
     if not head:
         raise InputFileError(f"{path}: empty file")
     try:
@@ -65,8 +70,8 @@ def write_events(path: str | Path, events: EventArray, width: int, height: int) 
     """Write events in the format the file name's suffix selects."""
     p = Path(path)
     for fmt in FORMATS.values():
-        if p.suffix.lower() in fmt.suffixes:
+        if p.suffix.lower() in fmt.suffixes and fmt.write is not None:
             fmt.write(p, events, width, height)
             return
-    known = ", ".join(s for f in FORMATS.values() for s in f.suffixes)
+    known = ", ".join(s for f in FORMATS.values() if f.write is not None for s in f.suffixes)
     raise InputFileError(f"{p}: unknown event file suffix {p.suffix!r} (use one of {known})")
