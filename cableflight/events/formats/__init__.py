@@ -10,6 +10,7 @@ from cableflight.errors import InputFileError
 from cableflight.events.formats.aedat import looks_like, read_aedat2, read_aedat31
 from cableflight.events.formats.hdf5 import read_hdf5, write_hdf5
 from cableflight.events.formats.npz import read_npz, write_npz
+from cableflight.events.formats.rosbag import looks_like_rosbag, read_rosbag, write_rosbag1, write_rosbag2
 from cableflight.events.formats.text import read_text, write_text
 from cableflight.events.types import EventArray, Recording
 
@@ -32,13 +33,20 @@ FORMATS: dict[str, EventFormat] = {
     "text": EventFormat("text", (".txt", ".csv"), read_text, write_text),
     "aedat3.1": EventFormat("aedat3.1", (".aedat",), read_aedat31, None),
     "aedat2": EventFormat("aedat2", (".aedat", ".dat"), read_aedat2, None),
+    "rosbag": EventFormat("rosbag", (".bag",), read_rosbag, write_rosbag1),
+    # A ROS 2 bag is a directory; written to a path ending .rosbag2, read from any bag directory.
+    "rosbag2": EventFormat("rosbag2", (".rosbag2",), read_rosbag, write_rosbag2),
 }
 
 _MAGIC = ((b"PK\x03\x04", "npz"), (b"\x89HDF\r\n\x1a\n", "hdf5"))
 
 
 def detect_format(path: Path) -> str:
-    """Name the format from the file's first bytes (not its name)."""
+    """Name the format from the file's first bytes (not its name); a ROS 2 bag is a directory."""
+    if path.is_dir():
+        if looks_like_rosbag(path, b""):
+            return "rosbag2"
+        raise InputFileError(f"{path}: a directory, and not a ROS 2 bag (no metadata.yaml)")
     try:
         with path.open("rb") as fh:
             head = fh.read(512)
@@ -51,6 +59,8 @@ def detect_format(path: Path) -> str:
             return name
     if (aedat := looks_like(head)) is not None:
         return aedat
+    if looks_like_rosbag(path, head):
+        return "rosbag"
     if not head:
         raise InputFileError(f"{path}: empty file")
     try:

@@ -1,0 +1,136 @@
+"""ROS 1 and ROS 2 bags of `dvs_msgs/EventArray` (rpg_dvs_ros), read and written with rosbags.
+
+`Event.msg = uint16 x, uint16 y, time ts, bool polarity`; `EventArray.msg = Header header, uint32 height,
+uint32 width, Event[] events`, origin top-left. A ROS 1 message's events are 13 packed little-endian bytes
+each, so they are read and written as one numpy view per message (no per-event Python work); ROS 2's CDR
+pads each event to its fields' alignment, so those go through rosbags' own (de)serialisation. Event times
+are nanoseconds in the bag; here they are microseconds, as everywhere in the project.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cableflight.errors import InputFileError
+from cableflight.events.types import EVENT_DTYPE, EventArray, Recording
+
+__all__ = ["looks_like_rosbag", "read_rosbag", "write_rosbag1", "write_rosbag2"]
+
+EVENT_MSG = "uint16 x\nuint16 y\ntime ts\nbool polarity\n"
+ARRAY_MSG = "std_msgs/Header header\nuint32 height\nuint32 width\ndvs_msgs/Event[] events\n"
+ARRAY_TYPE = "dvs_msgs/msg/EventArray"
+TOPIC = "/dvs/events"
+_ROS1_EVENT = np.dtype([("x", "<u2"), ("y", "<u2"), ("sec", "<u4"), ("nsec", "<u4"), ("p", "u1")])
+EVENTS_PER_MESSAGE = 30_000  # rpg_dvs_ros packs ~30 Hz at moderate rates
+
+
+def _typestore(ros2: bool) -> Any:
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
+    types = dict(get_types_from_msg(EVENT_MSG, "dvs_msgs/msg/Event"))
+    types.update(get_types_from_msg(ARRAY_MSG, ARRAY_TYPE))
+    store.register(types)
+    return store
+
+
+def looks_like_rosbag(path: Path, head: bytes) -> bool:
+    return head.startswith(b"#ROSBAG V2.0") or (path.is_dir() and (path / "metadata.yaml").exists())
+
+
+def read_rosbag(path: Path) -> Recording:
+    """Every dvs_msgs/EventArray in the bag (any topic), time-ordered."""
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+
+    is_ros2 = path.is_dir()
+    chunks: list[EventArray] = []
+    width = height = None
+    try:
+        with AnyReader([path], default_typestore=_typestore(is_ros2)) as reader:
+            connections = [c for c in reader.connections if c.msgtype == ARRAY_TYPE]
+            if not connections:
+                raise InputFileError(f"{path}: no {ARRAY_TYPE} topic in this bag")
+            for conn, _t, raw in reader.messages(connections=connections):
+                if is_ros2:
+                    msg: Any = reader.deserialize(raw, conn.msgtype)
+                    width, height = int(msg.width), int(msg.height)
+                    chunks.append(_from_objects(msg.events))
+                else:
+                    width, height, events = _parse_ros1(raw, path)
+                    chunks.append(events)
+    except (AnyReaderError, Ros1ReaderError, Ros2ReaderError, struct.error, KeyError) as exc:
+        raise InputFileError(f"{path}: cannot read the bag: {exc}") from None
+    events = np.concatenate(chunks) if chunks else np.empty(0, dtype=EVENT_DTYPE)
+    return Recording(events[np.argsort(events["t"], kind="stable")], width, height, "rosbag")
+
+
+def _parse_ros1(raw: bytes, path: Path) -> tuple[int, int, EventArray]:
+    """The ROS 1 serialisation of one EventArray, as numpy."""
+    pos = 12  # header: seq, stamp.sec, stamp.nsec
+    (frame_len,) = struct.unpack_from("<I", raw, pos)
+    pos += 4 + frame_len
+    height, width, count = struct.unpack_from("<III", raw, pos)
+    pos += 12
+    if pos + count * _ROS1_EVENT.itemsize > len(raw):
+        raise InputFileError(f"{path}: an EventArray message claims {count} events, more than it holds")
+    ev = np.frombuffer(raw, _ROS1_EVENT, count=count, offset=pos)
+    out = np.empty(count, dtype=EVENT_DTYPE)
+    out["t"] = ev["sec"].astype(np.int64) * 1_000_000 + ev["nsec"].astype(np.int64) // 1000
+    out["x"], out["y"], out["p"] = ev["x"], ev["y"], ev["p"] != 0
+    return width, height, out
+
+
+def _from_objects(events: Any) -> EventArray:
+    out = np.empty(len(events), dtype=EVENT_DTYPE)
+    out["t"] = [e.ts.sec * 1_000_000 + e.ts.nanosec // 1000 for e in events]
+    out["x"] = [e.x for e in events]
+    out["y"] = [e.y for e in events]
+    out["p"] = [e.polarity for e in events]
+    return out
+
+
+def _ros1_message(events: EventArray, width: int, height: int, seq: int) -> bytes:
+    ev = np.empty(len(events), dtype=_ROS1_EVENT)
+    t = events["t"].astype(np.int64)
+    ev["x"], ev["y"], ev["sec"], ev["nsec"], ev["p"] = events["x"], events["y"], t // 1_000_000, \
+        (t % 1_000_000) * 1000, events["p"]
+    stamp = int(t[-1]) if len(t) else 0
+    head = struct.pack("<IIII", seq, stamp // 1_000_000, (stamp % 1_000_000) * 1000, 0)
+    return head + struct.pack("<III", height, width, len(events)) + ev.tobytes()
+
+
+def write_rosbag1(path: Path, events: EventArray, width: int, height: int) -> None:
+    from rosbags.rosbag1 import Writer
+
+    store = _typestore(ros2=False)
+    path.unlink(missing_ok=True)
+    with Writer(path) as writer:
+        conn = writer.add_connection(TOPIC, ARRAY_TYPE, typestore=store)
+        for seq, start in enumerate(range(0, len(events), EVENTS_PER_MESSAGE)):
+            chunk = events[start : start + EVENTS_PER_MESSAGE]
+            writer.write(conn, int(chunk["t"][-1]) * 1000, _ros1_message(chunk, width, height, seq))
+
+
+def write_rosbag2(path: Path, events: EventArray, width: int, height: int) -> None:
+    from rosbags.rosbag2 import Writer
+
+    store = _typestore(ros2=True)
+    Event, Array = store.types["dvs_msgs/msg/Event"], store.types[ARRAY_TYPE]
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    with Writer(path, version=8) as writer:
+        conn = writer.add_connection(TOPIC, ARRAY_TYPE, typestore=store)
+        for start in range(0, len(events), EVENTS_PER_MESSAGE):
+            chunk = events[start : start + EVENTS_PER_MESSAGE]
+            items = [Event(x=int(e["x"]), y=int(e["y"]), ts=Time(sec=int(e["t"]) // 1_000_000,
+                                                                 nanosec=(int(e["t"]) % 1_000_000) * 1000),
+                           polarity=bool(e["p"])) for e in chunk]
+            last = int(chunk["t"][-1])
+            msg = Array(header=Header(stamp=Time(sec=last // 1_000_000, nanosec=(last % 1_000_000) * 1000),
+                                      frame_id=""), height=height, width=width, events=items)
+            writer.write(conn, last * 1000, store.serialize_cdr(msg, ARRAY_TYPE))
