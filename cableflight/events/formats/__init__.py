@@ -8,6 +8,7 @@ from pathlib import Path
 
 from cableflight.errors import InputFileError
 from cableflight.events.formats.aedat import looks_like, read_aedat2, read_aedat31
+from cableflight.events.formats.aedat4 import read_aedat4, write_aedat4
 from cableflight.events.formats.hdf5 import read_hdf5, write_hdf5
 from cableflight.events.formats.npz import read_npz, write_npz
 from cableflight.events.formats.rosbag import looks_like_rosbag, read_rosbag, write_rosbag1, write_rosbag2
@@ -31,6 +32,7 @@ FORMATS: dict[str, EventFormat] = {
     "npz": EventFormat("npz", (".npz",), read_npz, write_npz),
     "hdf5": EventFormat("hdf5", (".h5", ".hdf5"), read_hdf5, write_hdf5),
     "text": EventFormat("text", (".txt", ".csv"), read_text, write_text),
+    "aedat4": EventFormat("aedat4", (".aedat4",), read_aedat4, write_aedat4),
     "aedat3.1": EventFormat("aedat3.1", (".aedat",), read_aedat31, None),
     "aedat2": EventFormat("aedat2", (".aedat", ".dat"), read_aedat2, None),
     "rosbag": EventFormat("rosbag", (".bag",), read_rosbag, write_rosbag1),
@@ -38,7 +40,7 @@ FORMATS: dict[str, EventFormat] = {
     "rosbag2": EventFormat("rosbag2", (".rosbag2",), read_rosbag, write_rosbag2),
 }
 
-_MAGIC = ((b"PK\x03\x04", "npz"), (b"\x89HDF\r\n\x1a\n", "hdf5"))
+_MAGIC = ((b"PK\x03\x04", "npz"), (b"\x89HDF\r\n\x1a\n", "hdf5"), (b"#!AER-DAT4.0", "aedat4"))
 
 
 def detect_format(path: Path) -> str:
