@@ -1,0 +1,125 @@
+"""`open_events(path)`: any event file, its resolution and duration, and its events in bounded chunks.
+
+HDF5 (slices of the datasets) and AEDAT 4.0 (packet by packet), the formats long recordings come in, are
+streamed: a 1 GB recording is read a chunk at a time, never whole (tested with tracemalloc). The others
+(the project's .npz, RPG text, AEDAT 3.1 and 2.0, bags) are still read whole and handed out in chunks.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cableflight.errors import InputFileError
+from cableflight.events.formats import detect_format, read_events
+from cableflight.events.types import EVENT_DTYPE, EventArray
+
+__all__ = ["EventFile", "open_events"]
+
+CHUNK_EVENTS = 1 << 20
+
+
+@dataclass(frozen=True, slots=True)
+class EventFile:
+    path: Path
+    format: str
+    width: int | None
+    height: int | None
+
+    def chunks(self, chunk_events: int = CHUNK_EVENTS) -> Iterator[EventArray]:
+        """The events in file order, at most chunk_events at a time."""
+        reader = _STREAMERS.get(self.format, _whole)
+        for chunk in reader(self.path):
+            for start in range(0, len(chunk), chunk_events):
+                yield chunk[start : start + chunk_events]
+
+    def duration_us(self) -> int:
+        """From the first to the last event (one pass over the file, in chunks)."""
+        first = last = None
+        for chunk in self.chunks():
+            if len(chunk):
+                first = int(chunk["t"][0]) if first is None else first
+                last = int(chunk["t"][-1])
+        return 0 if first is None or last is None else last - first
+
+
+def open_events(path: str | Path) -> EventFile:
+    """Name the format from the bytes and read the sensor size, without reading the events."""
+    p = Path(path)
+    fmt = detect_format(p)
+    width, height = _RESOLUTION.get(fmt, _resolution_by_reading)(p)
+    return EventFile(p, fmt, width, height)
+
+
+def _resolution_by_reading(path: Path) -> tuple[int | None, int | None]:
+    rec = read_events(path)
+    return rec.width, rec.height
+
+
+def _whole(path: Path) -> Iterator[EventArray]:
+    yield read_events(path).events
+
+
+def _hdf5_resolution(path: Path) -> tuple[int | None, int | None]:
+    import h5py
+
+    with h5py.File(path, "r") as fh:
+        group = fh.get("events")
+        attrs = group.attrs if isinstance(group, h5py.Group) else {}
+        w, h = attrs.get("width"), attrs.get("height")
+        return (None if w is None else int(w)), (None if h is None else int(h))
+
+
+def _hdf5_chunks(path: Path) -> Iterator[EventArray]:
+    import h5py
+
+    with h5py.File(path, "r") as fh:
+        group = fh["events"]
+        n = group["t"].shape[0]
+        for start in range(0, n, CHUNK_EVENTS):
+            end = min(n, start + CHUNK_EVENTS)
+            out = np.empty(end - start, dtype=EVENT_DTYPE)
+            for name in ("t", "x", "y"):
+                out[name] = group[name][start:end]
+            out["p"] = group["p"][start:end] > 0
+            yield out
+
+
+def _aedat4_resolution(path: Path) -> tuple[int | None, int | None]:
+    from cableflight.events.formats import aedat4
+
+    with path.open("rb") as fh:
+        _compression, info, _table = aedat4._header(fh, path)
+    return next(iter(aedat4._event_streams(info).values()), (None, None))
+
+
+def _aedat4_chunks(path: Path) -> Iterator[EventArray]:
+    from cableflight.events.formats import aedat4
+
+    with path.open("rb") as fh:
+        compression, info, data_table = aedat4._header(fh, path)
+        streams = aedat4._event_streams(info)
+        while True:
+            offset = fh.tell()
+            if 0 <= data_table <= offset:
+                return
+            head = fh.read(8)
+            if len(head) < 8:
+                if head:
+                    raise InputFileError(f"{path}: truncated packet header at byte {offset}")
+                return
+            stream, size = struct.unpack("<ii", head)
+            payload = fh.read(size)
+            if len(payload) < size:
+                raise InputFileError(f"{path}: packet at byte {offset} is cut short (truncated file?)")
+            if stream in streams or not streams:
+                where = f"{path}: byte {offset}"
+                yield aedat4._packet_events(aedat4._decompress(payload, compression, where), where)
+
+
+_STREAMERS = {"hdf5": _hdf5_chunks, "aedat4": _aedat4_chunks}
+_RESOLUTION = {"hdf5": _hdf5_resolution, "aedat4": _aedat4_resolution}

@@ -1,0 +1,48 @@
+"""open_events: resolution without reading the events, and chunks that never hold the whole file."""
+
+from __future__ import annotations
+
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cableflight.events.formats import write_events
+from cableflight.events.stream import open_events
+from cableflight.events.types import EVENT_DTYPE
+
+
+def _events(n: int) -> np.ndarray:
+    e = np.zeros(n, dtype=EVENT_DTYPE)
+    e["t"] = np.arange(n, dtype=np.int64) * 3
+    e["x"], e["y"], e["p"] = np.arange(n) % 346, np.arange(n) % 260, np.arange(n) % 2
+    return e
+
+
+@pytest.mark.parametrize("suffix", [".h5", ".aedat4", ".npz", ".txt", ".bag"])
+def test_every_format_streams_the_same_events(tmp_path: Path, suffix: str) -> None:
+    events = _events(50_000)
+    path = tmp_path / f"e{suffix}"
+    write_events(path, events, 346, 260)
+    f = open_events(path)
+    assert (f.width, f.height) == (346, 260) or suffix == ".txt"
+    chunks = list(f.chunks(7_000))
+    assert max(len(c) for c in chunks) <= 7_000
+    np.testing.assert_array_equal(np.concatenate(chunks), events)
+    assert f.duration_us() == int(events["t"][-1])
+
+
+@pytest.mark.parametrize("suffix", [".h5", ".aedat4"])
+def test_large_files_stream_in_bounded_memory(tmp_path: Path, suffix: str) -> None:
+    n = 6_000_000  # ~80 MB of events
+    path = tmp_path / f"big{suffix}"
+    write_events(path, _events(n), 346, 260)
+    tracemalloc.start()
+    total = 0
+    for chunk in open_events(path).chunks(500_000):
+        total += len(chunk)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert total == n
+    assert peak < 40e6  # well under the file's 80 MB of events in memory
