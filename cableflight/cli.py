@@ -74,6 +74,10 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_sitl(sub)
     _add_mission(sub)
     _add_events(sub)
+    rec = sub.add_parser("record", help="record the live DAVIS 346 to rotated AEDAT 4.0 files")
+    rec.add_argument("--duration", type=_positive_float, required=True, metavar="S")
+    rec.add_argument("--out", type=Path, required=True, metavar="DIR")
+    rec.add_argument("--serial", help="which camera, when several are plugged in")
     return parser
 
 
@@ -153,7 +157,7 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
 
     return {"simulate-events": commands.simulate_events, "estimate": commands.estimate, "demo": commands.demo,
             "study": commands.study_feedback, "sitl": commands.sitl, "mission": _mission_command,
-            "events": _events_command}
+            "events": _events_command, "record": commands.record}
 
 
 def _events_command(args: argparse.Namespace) -> int:

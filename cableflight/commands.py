@@ -39,6 +39,8 @@ __all__ = [
     "mission_download",
     "mission_show",
     "mission_upload",
+    "record",
+    "record_from_camera",
     "run_estimate",
     "simulate_events",
     "sitl",
@@ -354,3 +356,45 @@ def events_convert(args: argparse.Namespace) -> int:
     write_events(args.output, recording.events, width, height)
     print(f"{len(recording.events):,} events: {args.input} ({recording.format}) -> {args.output}")
     return 0
+
+
+def record(args: argparse.Namespace) -> int:
+    """cableflight record --duration S --out DIR: raw events from the live camera, as rotated AEDAT 4.0 files."""
+    from cableflight.events.davis import DavisCamera, find_davis
+
+    camera = DavisCamera(find_davis(args.serial))
+    files, count = record_from_camera(camera, args.out, args.duration)
+    print(f"recorded {count:,} events in {len(files)} file(s) under {args.out}")
+    return 0
+
+
+def record_from_camera(camera: Any, out: Path, duration_s: float, max_bytes: int = 512 << 20) -> tuple[list[Path], int]:
+    """Open, configure and stream `camera` for duration_s into a Recorder; the files and the event count."""
+    import queue
+    import time
+
+    from cableflight.events.recorder import Recorder
+
+    info = camera.open()
+    camera.configure()
+    recorder = Recorder(out, info.width, info.height, max_bytes, f"DAVIS346_{info.serial}")
+    batches: queue.Queue[Any] = queue.Queue(maxsize=4096)
+    camera.start(batches.put)
+    count = 0
+    deadline = time.monotonic() + duration_s
+    try:
+        while time.monotonic() < deadline or not batches.empty():
+            try:
+                batch = batches.get(timeout=0.05)
+            except queue.Empty:
+                if not camera.streaming:
+                    break
+                continue
+            recorder.events(batch)
+            count += len(batch)
+    finally:
+        camera.stop()
+        recorder.close()
+    if camera.error is not None:
+        raise camera.error
+    return recorder.files, count

@@ -1,0 +1,66 @@
+"""Recording a flight: the raw events as AEDAT 4.0 and the attitude they were seen with, rotated by size.
+
+Files go to `directory` as `rec-<UTC start>-<n>.aedat4` with a matching `rec-<UTC start>-<n>.attitude.csv`
+(`t_s,roll_rad,pitch_rad,yaw_rad`, B in W, camera time), the form `cableflight estimate --attitude` reads,
+so any part of a flight replays offline. Packets are handed to the kernel as they are written, so a crash
+loses at most the packet being formed.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import IO
+
+from cableflight.events.formats.aedat4 import LZ4, Aedat4Writer
+from cableflight.events.types import EventArray
+
+__all__ = ["Recorder"]
+
+
+class Recorder:
+    def __init__(self, directory: Path, width: int, height: int, max_bytes: int = 512 << 20,
+                 source: str = "DAVIS346") -> None:
+        self.directory, self.width, self.height = directory, width, height
+        self.max_bytes, self.source = max_bytes, source
+        directory.mkdir(parents=True, exist_ok=True)
+        self._stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        self._index = 0
+        self._events_fh: IO[bytes] | None = None
+        self._attitude_fh: IO[str] | None = None
+        self._writer: Aedat4Writer | None = None
+        self.files: list[Path] = []
+        self._open_next()
+
+    def _open_next(self) -> None:
+        self._close_files()
+        self._index += 1
+        base = self.directory / f"rec-{self._stamp}-{self._index:03d}"
+        self._events_fh = base.with_suffix(".aedat4").open("wb")
+        self._writer = Aedat4Writer(self._events_fh, self.width, self.height, self.source, LZ4)
+        self._attitude_fh = Path(f"{base}.attitude.csv").open("w", encoding="ascii")
+        self._attitude_fh.write("t_s,roll_rad,pitch_rad,yaw_rad\n")
+        self.files.append(base.with_suffix(".aedat4"))
+
+    def events(self, events: EventArray) -> None:
+        """Append a batch (one AEDAT 4.0 packet); a new file once this one passes max_bytes."""
+        if self._writer is None or self._events_fh is None or len(events) == 0:
+            return
+        self._writer.write(events)
+        self._events_fh.flush()
+        if self._events_fh.tell() >= self.max_bytes:
+            self._open_next()
+
+    def attitude(self, t_us: int, roll: float, pitch: float, yaw: float) -> None:
+        if self._attitude_fh is not None:
+            self._attitude_fh.write(f"{t_us / 1e6:.6f},{roll:.6f},{pitch:.6f},{yaw:.6f}\n")
+
+    def _close_files(self) -> None:
+        for fh in (self._events_fh, self._attitude_fh):
+            if fh is not None:
+                fh.close()
+        self._events_fh = self._attitude_fh = None
+        self._writer = None
+
+    def close(self) -> None:
+        self._close_files()
