@@ -38,7 +38,8 @@ class Recorder:
         base = self.directory / f"rec-{self._stamp}-{self._index:03d}"
         self._events_fh = base.with_suffix(".aedat4").open("wb")
         self._writer = Aedat4Writer(self._events_fh, self.width, self.height, self.source, LZ4)
-        self._attitude_fh = Path(f"{base}.attitude.csv").open("w", encoding="ascii")
+        # Long-lived handles owned by the recorder and closed by it (a context manager cannot span calls).
+        self._attitude_fh = Path(f"{base}.attitude.csv").open("w", encoding="ascii")  # noqa: SIM115
         self._attitude_fh.write("t_s,roll_rad,pitch_rad,yaw_rad\n")
         self.files.append(base.with_suffix(".aedat4"))
 
