@@ -130,6 +130,11 @@ def _add_events(sub: Any) -> None:
     convert.add_argument("output", type=Path, metavar="OUT")
     convert.add_argument("--width", type=int, default=346, help="when the input does not state it")
     convert.add_argument("--height", type=int, default=260)
+    view = verbs.add_parser("view", help="the u-v-t point cloud of one window and its filtered stages")
+    view.add_argument("file", type=Path, metavar="FILE")
+    view.add_argument("--at", type=float, required=True, metavar="T", help="window end, s after the first event")
+    view.add_argument("--out", type=Path, required=True, metavar="PNG")
+    view.add_argument("--config", type=Path, metavar="CONFIG", help="voxel and cluster settings")
 
 
 def _port(text: str) -> int:
@@ -163,7 +168,8 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
 def _events_command(args: argparse.Namespace) -> int:
     from cableflight import commands
 
-    return {"info": commands.events_info, "convert": commands.events_convert}[args.events](args)
+    return {"info": commands.events_info, "convert": commands.events_convert,
+            "view": commands.events_view}[args.events](args)
 
 
 def _mission_command(args: argparse.Namespace) -> int:

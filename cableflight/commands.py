@@ -36,6 +36,7 @@ __all__ = [
     "estimate",
     "events_convert",
     "events_info",
+    "events_view",
     "mission_download",
     "mission_show",
     "mission_upload",
@@ -398,3 +399,26 @@ def record_from_camera(camera: Any, out: Path, duration_s: float, max_bytes: int
     if camera.error is not None:
         raise camera.error
     return recorder.files, count
+
+
+def events_view(args: argparse.Namespace) -> int:
+    """cableflight events view FILE --at T --out PNG: the window ending T s after the first event."""
+    from cableflight.events.view import plot_window, window_stages
+
+    recording = read_events(args.file)
+    if len(recording.events) == 0:
+        raise InputFileError(f"{args.file}: no events")
+    config = load_config(args.config) if args.config else Config()
+    if recording.width and recording.height:
+        camera = config.camera.model_copy(update={"width": recording.width, "height": recording.height,
+                                                 "cx": recording.width / 2, "cy": recording.height / 2})
+        config = config.model_copy(update={"camera": camera})
+    t0 = int(recording.events["t"][0])
+    t_end = t0 + round(args.at * 1e6)
+    if t_end > int(recording.events["t"][-1]):
+        raise InputFileError(f"{args.file}: --at {args.at} s is past the recording's end "
+                             f"({recording.duration_us / 1e6:.3f} s)")
+    stages = window_stages(recording.events, t_end, config)
+    plot_window(stages, args.out, f"{args.file.name}: {config.estimator.window_ms:g} ms ending at {args.at:g} s")
+    print(f"{args.out}: " + ", ".join(f"{name} {len(pts):,}" for name, pts in stages.items()))
+    return 0

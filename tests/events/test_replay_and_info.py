@@ -59,3 +59,19 @@ def test_events_info_and_convert_commands(tmp_path: Path, capsys: pytest.Capture
     np.testing.assert_array_equal(read_events(tmp_path / "e.txt").events, read_events(src).events)
     assert main(["events", "info", str(tmp_path / "missing.h5")]) == 1
     assert "missing.h5" in capsys.readouterr().err
+
+
+def test_events_view_draws_the_stages(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                      indoor_scene: object) -> None:
+    from cableflight.sim.scenes import SimulatedScene
+
+    scene = indoor_scene
+    assert isinstance(scene, SimulatedScene)
+    src = tmp_path / "e.npz"
+    write_events(src, scene.events, 346, 260)
+    out = tmp_path / "view.png"
+    assert main(["events", "view", str(src), "--at", "1.0", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "largest cluster" in printed and out.stat().st_size > 20_000
+    assert main(["events", "view", str(src), "--at", "99", "--out", str(out)]) == 1
+    assert "past the recording's end" in capsys.readouterr().err
