@@ -20,7 +20,7 @@ from cableflight.events.types import EVENT_DTYPE, EventArray
 
 __all__ = ["EventFile", "open_events"]
 
-CHUNK_EVENTS = 1 << 20
+CHUNK_EVENTS = 1 << 19
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,11 +79,14 @@ def _hdf5_chunks(path: Path) -> Iterator[EventArray]:
 
     with h5py.File(path, "r") as fh:
         group = fh["events"]
+        offset = int(np.asarray(fh["t_offset"][()])) if "t_offset" in fh else 0
         n = group["t"].shape[0]
         for start in range(0, n, CHUNK_EVENTS):
             end = min(n, start + CHUNK_EVENTS)
             out = np.empty(end - start, dtype=EVENT_DTYPE)
-            for name in ("t", "x", "y"):
+            out["t"] = group["t"][start:end]
+            out["t"] += offset  # in place: no second chunk-sized temporary
+            for name in ("x", "y"):
                 out[name] = group[name][start:end]
             out["p"] = group["p"][start:end] > 0
             yield out

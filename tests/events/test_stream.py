@@ -46,3 +46,18 @@ def test_large_files_stream_in_bounded_memory(tmp_path: Path, suffix: str) -> No
     tracemalloc.stop()
     assert total == n
     assert peak < 40e6  # well under the file's 80 MB of events in memory
+
+
+def test_hdf5_is_written_dsec_style(tmp_path: Path) -> None:
+    import h5py
+
+    events = _events(10_000)
+    events["t"] += 1_700_000_000_000_000
+    path = tmp_path / "e.h5"
+    write_events(path, events, 346, 260)
+    with h5py.File(path, "r") as fh:
+        offset, ms_to_idx, t = int(fh["t_offset"][()]), fh["ms_to_idx"][()], fh["events/t"][()]
+    assert offset == int(events["t"][0]) and t[0] == 0
+    k = 7
+    assert t[ms_to_idx[k]] >= k * 1000 and (ms_to_idx[k] == 0 or t[ms_to_idx[k] - 1] < k * 1000)
+    np.testing.assert_array_equal(np.concatenate(list(open_events(path).chunks())), events)
