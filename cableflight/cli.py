@@ -78,6 +78,7 @@ def _build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--duration", type=_positive_float, required=True, metavar="S")
     rec.add_argument("--out", type=Path, required=True, metavar="DIR")
     rec.add_argument("--serial", help="which camera, when several are plugged in")
+    rec.add_argument("--config", type=Path, metavar="CONFIG", help="its [davis] section: filters, biases")
     return parser
 
 

@@ -361,9 +361,10 @@ def events_convert(args: argparse.Namespace) -> int:
 
 def record(args: argparse.Namespace) -> int:
     """cableflight record --duration S --out DIR: raw events from the live camera, as rotated AEDAT 4.0 files."""
-    from cableflight.events.davis import DavisCamera, find_davis
+    from cableflight.events.davis import camera_from_config, find_davis
 
-    camera = DavisCamera(find_davis(args.serial))
+    config = load_config(args.config).davis if args.config else Config().davis
+    camera = camera_from_config(find_davis(args.serial or config.serial), config)
     files, count = record_from_camera(camera, args.out, args.duration)
     print(f"recorded {count:,} events in {len(files)} file(s) under {args.out}")
     return 0

@@ -19,6 +19,7 @@ __all__ = [
     "CableConfig",
     "CameraConfig",
     "Config",
+    "DavisConfig",
     "EstimatorConfig",
     "FailsafeConfig",
     "MavlinkConfig",
@@ -254,6 +255,34 @@ class FailsafeConfig(_Section):
         return self
 
 
+class DavisBias(_Section):
+    coarse: int = Field(ge=0, le=7)
+    fine: int = Field(ge=0, le=255)
+
+
+class DavisConfig(_Section):
+    """The live DAVIS 346: which one, and what differs from libcaer's defaults."""
+
+    serial: str | None = None  # needed only when several cameras are plugged in
+    # Background-activity filter window (libcaer: on, 2 ms); 0 turns it off.
+    background_filter_us: int = Field(default=2000, ge=0, le=2_000_000)
+    # Refractory filter (libcaer: off); 0 keeps it off.
+    refractory_us: int = Field(default=0, ge=0, le=2_000_000)
+    # Bias overrides by name, e.g. DIFFBN = {coarse = 4, fine = 39}; the rest keep libcaer's values.
+    biases: dict[str, DavisBias] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _known_biases(self) -> Self:
+        if not self.biases:
+            return self
+        from cableflight.events.davis import BIAS_ADDRESSES
+
+        unknown = sorted(set(self.biases) - set(BIAS_ADDRESSES))
+        if unknown:
+            raise ValueError(f"unknown bias name(s) {unknown} (known: {', '.join(sorted(BIAS_ADDRESSES))})")
+        return self
+
+
 class Config(_Section):
     """The whole configuration file."""
 
@@ -265,6 +294,7 @@ class Config(_Section):
     nmpc: NmpcConfig = NmpcConfig()
     mavlink: MavlinkConfig = MavlinkConfig()
     failsafe: FailsafeConfig = FailsafeConfig()
+    davis: DavisConfig = DavisConfig()
 
 
 def _where(loc: tuple[int | str, ...]) -> str:

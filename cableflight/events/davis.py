@@ -18,13 +18,17 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cableflight.errors import CableflightError
 from cableflight.events.davis_words import DecoderState, decode_words
 from cableflight.events.types import EventArray
 
-__all__ = ["DAVIS346_DEFAULT_BIASES", "DavisCamera", "DavisError", "DavisInfo", "find_davis"]
+if TYPE_CHECKING:
+    from cableflight.config import DavisConfig
+
+__all__ = ["DAVIS346_DEFAULT_BIASES", "DavisCamera", "DavisError", "DavisInfo", "biases_with_overrides",
+           "camera_from_config", "find_davis"]
 
 VENDOR_ID, PRODUCT_ID_FX3 = 0x152A, 0x841A
 REQUIRED_FIRMWARE, REQUIRED_LOGIC, MIN_LOGIC_PATCH = 6, 18, 1
@@ -79,6 +83,24 @@ DAVIS346_DEFAULT_BIASES: dict[int, int] = {
 }
 
 
+# Names of the coarse-fine biases (chip module 5 addresses) a user may override by name in [davis.biases].
+BIAS_ADDRESSES = {
+    "LOCALBUFBN": 8, "PADFOLLBN": 9, "DIFFBN": 10, "ONBN": 11, "OFFBN": 12, "PIXINVBN": 13, "PRBP": 14,
+    "PRSFBP": 15, "REFRBP": 16, "READOUTBUFBP": 17, "APSROSFBN": 18, "ADCCOMPBP": 19, "COLSELLOWBN": 20,
+    "DACBUFBP": 21, "LCOLTIMEOUTBN": 22, "AEPDBN": 23, "AEPUXBP": 24, "AEPUYBP": 25, "IFREFRBN": 26,
+    "IFTHRBN": 27, "BIASBUFFER": 34,
+}
+P_TYPE = frozenset({"PRBP", "PRSFBP", "REFRBP", "READOUTBUFBP", "ADCCOMPBP", "DACBUFBP", "AEPUXBP", "AEPUYBP"})
+
+
+def biases_with_overrides(overrides: Mapping[str, tuple[int, int]]) -> dict[int, int]:
+    """libcaer's defaults with named coarse-fine biases replaced: {"DIFFBN": (coarse, fine), ...}."""
+    biases = dict(DAVIS346_DEFAULT_BIASES)
+    for name, (coarse, fine) in overrides.items():
+        biases[BIAS_ADDRESSES[name]] = coarse_fine(coarse, fine, p_type=name in P_TYPE)
+    return biases
+
+
 @dataclass(frozen=True, slots=True)
 class DavisInfo:
     serial: str
@@ -120,6 +142,13 @@ def _permission_or(exc: Exception, what: str) -> DavisError:
         return DavisError(f"{what}: permission denied; install the udev rule: echo '{UDEV_RULE}' | "
                           "sudo tee /etc/udev/rules.d/65-inivation.rules && sudo udevadm control --reload")
     return DavisError(f"{what}: {exc}")
+
+
+def camera_from_config(device: Any, config: DavisConfig) -> DavisCamera:
+    """A camera with the [davis] section's filters and bias overrides."""
+    return DavisCamera(device, biases_with_overrides({k: (b.coarse, b.fine) for k, b in config.biases.items()}),
+                       background_filter_us=config.background_filter_us or None,
+                       refractory_us=config.refractory_us or None)
 
 
 @dataclass
