@@ -1,8 +1,9 @@
 """`open_events(path)`: any event file, its resolution and duration, and its events in bounded chunks.
 
-HDF5 (slices of the datasets) and AEDAT 4.0 (packet by packet), the formats long recordings come in, are
-streamed: a 1 GB recording is read a chunk at a time, never whole (tested with tracemalloc). The others
-(the project's .npz, RPG text, AEDAT 3.1 and 2.0, bags) are still read whole and handed out in chunks.
+HDF5 (slices of the datasets), AEDAT 4.0 and 3.1 (packet by packet), AEDAT 2.0 (blocks of records) and bags
+(message by message) are streamed: a 1 GB recording is read a chunk at a time, never whole (tested with
+tracemalloc). The project's .npz (a compressed zip of whole columns) and RPG text are read whole and handed
+out in chunks: they are the small formats here.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +34,7 @@ class EventFile:
 
     def chunks(self, chunk_events: int = CHUNK_EVENTS) -> Iterator[EventArray]:
         """The events in file order, at most chunk_events at a time."""
-        reader = _STREAMERS.get(self.format, _whole)
+        reader = _streamers().get(self.format, _whole)
         for chunk in reader(self.path):
             for start in range(0, len(chunk), chunk_events):
                 yield chunk[start : start + chunk_events]
@@ -51,7 +53,7 @@ def open_events(path: str | Path) -> EventFile:
     """Name the format from the bytes and read the sensor size, without reading the events."""
     p = Path(path)
     fmt = detect_format(p)
-    width, height = _RESOLUTION.get(fmt, _resolution_by_reading)(p)
+    width, height = _resolutions().get(fmt, _resolution_by_reading)(p)
     return EventFile(p, fmt, width, height)
 
 
@@ -124,5 +126,16 @@ def _aedat4_chunks(path: Path) -> Iterator[EventArray]:
                 yield aedat4._packet_events(aedat4._decompress(payload, compression, where), where)
 
 
-_STREAMERS = {"hdf5": _hdf5_chunks, "aedat4": _aedat4_chunks}
-_RESOLUTION = {"hdf5": _hdf5_resolution, "aedat4": _aedat4_resolution}
+def _streamers() -> dict[str, Any]:
+    from cableflight.events.formats import aedat, rosbag
+
+    return {"hdf5": _hdf5_chunks, "aedat4": _aedat4_chunks, "aedat2": aedat.iter_aedat2,
+            "aedat3.1": aedat.iter_aedat31, "rosbag": rosbag.iter_rosbag, "rosbag2": rosbag.iter_rosbag}
+
+
+def _resolutions() -> dict[str, Any]:
+    from cableflight.events.formats import aedat, rosbag
+
+    return {"hdf5": _hdf5_resolution, "aedat4": _aedat4_resolution, "aedat2": aedat.aedat2_resolution,
+            "aedat3.1": aedat.aedat31_resolution, "rosbag": rosbag.rosbag_resolution,
+            "rosbag2": rosbag.rosbag_resolution}

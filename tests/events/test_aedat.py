@@ -78,3 +78,14 @@ def test_bad_aedat_files_are_named(tmp_path: Path, content: bytes, message: str)
     with pytest.raises(InputFileError, match=message) as err:
         read_events(path)
     assert str(err.value).startswith(str(path))
+
+
+def test_aedat_files_stream_as_they_read(tmp_path: Path) -> None:
+    from cableflight.events.stream import open_events
+
+    for name, content in (("a.aedat", _aedat31(EVENTS)), ("b.aedat", _aedat2([e for e in EVENTS if e[0] < 1 << 31]))):
+        path = tmp_path / name
+        path.write_bytes(content)
+        f = open_events(path)
+        assert (f.width, f.height) == (346, 260)
+        np.testing.assert_array_equal(np.concatenate(list(f.chunks(1))), read_events(path).events)

@@ -12,14 +12,17 @@ needs flipping (v2e's writer does it for a DAVIS346) is unverified, and not done
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
 from cableflight.errors import InputFileError
 from cableflight.events.types import EVENT_DTYPE, EventArray, Recording
 
-__all__ = ["looks_like", "read_aedat2", "read_aedat31"]
+__all__ = ["aedat2_resolution", "aedat31_resolution", "iter_aedat2", "iter_aedat31", "looks_like", "read_aedat2",
+           "read_aedat31"]
 
 AEDAT31_MAGIC, AEDAT2_MAGIC = b"#!AER-DAT3.1", b"#!AER-DAT2.0"
 _END_HEADER = b"#!END-HEADER\r\n"
@@ -39,26 +42,45 @@ def _sensor_size(header: bytes) -> tuple[int | None, int | None]:
 
 
 def read_aedat31(path: Path) -> Recording:
-    data = path.read_bytes()
-    end = data.find(_END_HEADER)
-    if end < 0:
-        raise InputFileError(f"{path}: AEDAT 3.1 header has no #!END-HEADER line")
-    width, height = _sensor_size(data[:end])
-    pos, chunks = end + len(_END_HEADER), []
-    while pos < len(data):
-        if pos + _PACKET_HEADER.itemsize > len(data):
-            raise InputFileError(f"{path}: truncated packet header at byte {pos}")
-        h = np.frombuffer(data, _PACKET_HEADER, count=1, offset=pos)[0]
-        size = int(h["size"]) * int(h["capacity"])
-        body = pos + _PACKET_HEADER.itemsize
-        if size < 0 or body + size > len(data):
-            raise InputFileError(f"{path}: packet at byte {pos} runs past the end of the file (truncated?)")
-        if h["type"] == 1 and h["size"] == _POLARITY.itemsize:
-            chunks.append(_polarity_events(np.frombuffer(data, _POLARITY, count=int(h["number"]), offset=body),
-                                           int(h["ts_overflow"])))
-        pos = body + size
+    width, height = aedat31_resolution(path)
+    chunks = list(iter_aedat31(path))
     events = np.concatenate(chunks) if chunks else np.empty(0, dtype=EVENT_DTYPE)
     return Recording(events[np.argsort(events["t"], kind="stable")], width, height, "aedat3.1")
+
+
+def _aedat31_header(fh: IO[bytes], path: Path) -> bytes:
+    header = b""
+    while not header.endswith(_END_HEADER):
+        line = fh.readline()
+        if not line or not line.startswith(b"#"):
+            raise InputFileError(f"{path}: AEDAT 3.1 header has no #!END-HEADER line")
+        header += line
+    return header
+
+
+def aedat31_resolution(path: Path) -> tuple[int | None, int | None]:
+    with path.open("rb") as fh:
+        return _sensor_size(_aedat31_header(fh, path))
+
+
+def iter_aedat31(path: Path) -> Iterator[EventArray]:
+    """The polarity events of each packet, read packet by packet (never the whole file)."""
+    with path.open("rb") as fh:
+        _aedat31_header(fh, path)
+        while True:
+            pos = fh.tell()
+            head = fh.read(_PACKET_HEADER.itemsize)
+            if not head:
+                return
+            if len(head) < _PACKET_HEADER.itemsize:
+                raise InputFileError(f"{path}: truncated packet header at byte {pos}")
+            h = np.frombuffer(head, _PACKET_HEADER, count=1)[0]
+            size = int(h["size"]) * int(h["capacity"])
+            body = fh.read(size) if size >= 0 else b""
+            if size < 0 or len(body) < size:
+                raise InputFileError(f"{path}: packet at byte {pos} runs past the end of the file (truncated?)")
+            if h["type"] == 1 and h["size"] == _POLARITY.itemsize:
+                yield _polarity_events(np.frombuffer(body, _POLARITY, count=int(h["number"])), int(h["ts_overflow"]))
 
 
 def _polarity_events(raw: np.ndarray, overflow: int) -> EventArray:
@@ -73,33 +95,62 @@ def _polarity_events(raw: np.ndarray, overflow: int) -> EventArray:
 
 
 def read_aedat2(path: Path) -> Recording:
-    data = path.read_bytes()
-    pos = 0
-    while pos < len(data) and data[pos : pos + 1] == b"#":
-        nl = data.find(b"\n", pos)
-        if nl < 0:
+    width, height = aedat2_resolution(path)
+    chunks = list(iter_aedat2(path))
+    events = np.concatenate(chunks) if chunks else np.empty(0, dtype=EVENT_DTYPE)
+    return Recording(events, width, height, "aedat2")
+
+
+def _aedat2_header(fh: IO[bytes], path: Path) -> tuple[int, int]:
+    header = b""
+    while True:
+        pos = fh.tell()
+        first = fh.read(1)
+        fh.seek(pos)
+        if first != b"#":
+            break
+        line = fh.readline()
+        if not line.endswith(b"\n"):
             raise InputFileError(f"{path}: AEDAT 2.0 header line without an end")
-        pos = nl + 1
-    header = data[:pos]
+        header += line
     width, height = _sensor_size(header)
     if width is None or height is None:
         raise InputFileError(f"{path}: AEDAT 2.0 without a known '# AEChip:' (DAVIS346, DAVIS240...)")
-    body = data[pos:]
-    if len(body) % 8:
-        raise InputFileError(f"{path}: {len(body) % 8} stray bytes at the end (truncated event at byte "
-                             f"{pos + len(body) - len(body) % 8})")
-    raw = np.frombuffer(body, dtype=[("a", ">u4"), ("t", ">u4")])
-    dvs = (raw["a"] & 0x80000000 == 0) & (raw["a"] & 0x400 == 0)
-    raw = raw[dvs]
-    t = raw["t"].astype(np.int64)
-    wraps = np.concatenate([[0], np.cumsum(np.diff(t) < -(1 << 31))])  # the 32-bit counter wrapped
-    out = np.empty(len(raw), dtype=EVENT_DTYPE)
-    out["t"] = t + (wraps << 32)
-    out["x"] = (raw["a"] & 0x003FF000) >> 12
-    out["y"] = (height - 1) - ((raw["a"] & 0x7FC00000) >> 22)  # bottom-left origin -> top-left
-    out["p"] = (raw["a"] >> 11) & 1
-    ok = (out["x"] < width) & (out["y"] < height)
-    return Recording(out[ok], width, height, "aedat2")
+    return width, height
+
+
+def aedat2_resolution(path: Path) -> tuple[int | None, int | None]:
+    with path.open("rb") as fh:
+        return _aedat2_header(fh, path)
+
+
+def iter_aedat2(path: Path, block_events: int = 1 << 19) -> Iterator[EventArray]:
+    """DVS events in blocks of 8-byte records (never the whole file)."""
+    with path.open("rb") as fh:
+        width, height = _aedat2_header(fh, path)
+        wraps, last_t = 0, None
+        while True:
+            body = fh.read(8 * block_events)
+            if not body:
+                return
+            if len(body) % 8:
+                end = fh.tell()
+                raise InputFileError(f"{path}: {len(body) % 8} stray bytes at the end (truncated event at byte "
+                                     f"{end - len(body) % 8})")
+            raw = np.frombuffer(body, dtype=[("a", ">u4"), ("t", ">u4")])
+            raw = raw[(raw["a"] & 0x80000000 == 0) & (raw["a"] & 0x400 == 0)]
+            t = raw["t"].astype(np.int64)
+            prev = np.concatenate([[t[0] if last_t is None else last_t], t[:-1]]) if len(t) else t
+            wrap_here = np.cumsum(t - prev < -(1 << 31))  # the 32-bit counter wrapped
+            out = np.empty(len(raw), dtype=EVENT_DTYPE)
+            out["t"] = t + ((wraps + wrap_here) << 32)
+            out["x"] = (raw["a"] & 0x003FF000) >> 12
+            out["y"] = (height - 1) - ((raw["a"] & 0x7FC00000) >> 22)  # bottom-left origin -> top-left
+            out["p"] = (raw["a"] >> 11) & 1
+            if len(t):
+                wraps += int(wrap_here[-1])
+                last_t = int(t[-1])
+            yield out[(out["x"] < width) & (out["y"] < height)]
 
 
 def looks_like(head: bytes) -> str | None:

@@ -10,6 +10,7 @@ are nanoseconds in the bag; here they are microseconds, as everywhere in the pro
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,8 @@ import numpy as np
 from cableflight.errors import InputFileError
 from cableflight.events.types import EVENT_DTYPE, EventArray, Recording
 
-__all__ = ["looks_like_rosbag", "read_rosbag", "write_rosbag1", "write_rosbag2"]
+__all__ = ["iter_rosbag", "looks_like_rosbag", "read_rosbag", "rosbag_resolution", "write_rosbag1",
+           "write_rosbag2"]
 
 EVENT_MSG = "uint16 x\nuint16 y\ntime ts\nbool polarity\n"
 ARRAY_MSG = "std_msgs/Header header\nuint32 height\nuint32 width\ndvs_msgs/Event[] events\n"
@@ -44,13 +46,28 @@ def looks_like_rosbag(path: Path, head: bytes) -> bool:
 
 def read_rosbag(path: Path) -> Recording:
     """Every dvs_msgs/EventArray in the bag (any topic), time-ordered."""
+    size: list[int] = []
+    chunks = list(iter_rosbag(path, size))
+    events = np.concatenate(chunks) if chunks else np.empty(0, dtype=EVENT_DTYPE)
+    width, height = (size[0], size[1]) if size else (None, None)
+    return Recording(events[np.argsort(events["t"], kind="stable")], width, height, "rosbag")
+
+
+def rosbag_resolution(path: Path) -> tuple[int | None, int | None]:
+    """The sensor size of the first EventArray (reads one message)."""
+    size: list[int] = []
+    for _ in iter_rosbag(path, size):
+        break
+    return (size[0], size[1]) if size else (None, None)
+
+
+def iter_rosbag(path: Path, size: list[int] | None = None) -> Iterator[EventArray]:
+    """The events of each EventArray message in bag order, one message at a time; `size` gets [w, h]."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.rosbag1 import ReaderError as Ros1ReaderError
     from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
     is_ros2 = path.is_dir()
-    chunks: list[EventArray] = []
-    width = height = None
     try:
         with AnyReader([path], default_typestore=_typestore(is_ros2)) as reader:
             connections = [c for c in reader.connections if c.msgtype == ARRAY_TYPE]
@@ -59,15 +76,14 @@ def read_rosbag(path: Path) -> Recording:
             for conn, _t, raw in reader.messages(connections=connections):
                 if is_ros2:
                     msg: Any = reader.deserialize(raw, conn.msgtype)
-                    width, height = int(msg.width), int(msg.height)
-                    chunks.append(_from_objects(msg.events))
+                    width, height, events = int(msg.width), int(msg.height), _from_objects(msg.events)
                 else:
                     width, height, events = _parse_ros1(raw, path)
-                    chunks.append(events)
+                if size is not None and not size:
+                    size.extend((width, height))
+                yield events
     except (AnyReaderError, Ros1ReaderError, Ros2ReaderError, struct.error, KeyError) as exc:
         raise InputFileError(f"{path}: cannot read the bag: {exc}") from None
-    events = np.concatenate(chunks) if chunks else np.empty(0, dtype=EVENT_DTYPE)
-    return Recording(events[np.argsort(events["t"], kind="stable")], width, height, "rosbag")
 
 
 def _parse_ros1(raw: bytes, path: Path) -> tuple[int, int, EventArray]:
