@@ -1,0 +1,83 @@
+"""One control step: the NMPC on the best cable state there is, or the fallback when it cannot answer.
+
+The mission's failsafe verdict chooses the cable state (mission/states.py Action.CONTROL_*): the estimate,
+the NMPC's own prediction of the cable from its previous solution (a short gap in the estimates), or a
+hanging cable (no swing feedback). A failed, non-finite or late solve (past `deadline_s`) is not used:
+the fallback position hold answers instead, and the failures in a row are counted for the failsafes.
+Pure: time and the measurements come in as arguments; the caller runs it in a thread.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from cableflight.control.fallback import FallbackGains, hold_position
+from cableflight.control.model import hover_input, hover_state
+from cableflight.control.nmpc import Nmpc, NmpcResult
+from cableflight.mission.states import Action
+
+__all__ = ["ControlLoop", "ControlOutput"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class ControlOutput:
+    u: FloatArray  # roll, pitch, yaw targets (rad, FLU in ENU), climb rate (m/s): always finite
+    source: str  # "nmpc" or "fallback"
+    cable_used: FloatArray  # the cable state the NMPC was given
+    solve_time_s: float
+    failures_in_row: int
+    status: str
+
+
+class ControlLoop:
+    def __init__(self, nmpc: Nmpc, deadline_s: float, fallback: FallbackGains | None = None) -> None:
+        self.nmpc, self.deadline_s, self.fallback = nmpc, deadline_s, fallback or FallbackGains()
+        self.failures_in_row = 0
+        self._last: NmpcResult | None = None
+        self._last_t: float | None = None
+
+    def step(self, now_s: float, vehicle: FloatArray, cable: FloatArray | None, mode: Action,
+             target_m: FloatArray, yaw_rad: float, tension_N: float) -> ControlOutput:
+        """vehicle: position, velocity, roll, pitch, yaw (9, ENU/FLU); cable: phi, theta and rates or None."""
+        elapsed = 0.0 if self._last_t is None else now_s - self._last_t
+        cable_state = self._cable_for(mode, cable, elapsed)
+        x = np.concatenate([vehicle, cable_state])
+        result = self.nmpc.solve(x, hover_state(target_m, yaw_rad), tension_N, elapsed)
+        late = result.solve_time_s > self.deadline_s
+        if result.ok and not late and bool(np.all(np.isfinite(result.u))):
+            self.failures_in_row = 0
+            self._last, self._last_t = result, now_s
+            return ControlOutput(result.u, "nmpc", cable_state, result.solve_time_s, 0, result.status)
+        self.failures_in_row += 1
+        self.nmpc.reset()  # a stale warm start would only mislead the next solve
+        self._last, self._last_t = None, now_s
+        hover = float(hover_input(self.nmpc.ocp.spec.params, tension_N)[3])
+        safe_x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
+        u = hold_position(safe_x, target_m, yaw_rad, self.fallback, hover)
+        status = f"late ({1000 * result.solve_time_s:.1f} ms)" if result.ok and late else result.status
+        return ControlOutput(u, "fallback", cable_state, result.solve_time_s, self.failures_in_row, status)
+
+    def _cable_for(self, mode: Action, cable: FloatArray | None, elapsed_s: float) -> FloatArray:
+        if mode is Action.CONTROL_NO_SWING:
+            return np.zeros(4)
+        if mode is Action.CONTROL_PREDICT or cable is None or not bool(np.all(np.isfinite(cable))):
+            return self._predicted_cable(elapsed_s)
+        return np.asarray(cable, dtype=float)
+
+    def _predicted_cable(self, elapsed_s: float) -> FloatArray:
+        """The cable state the previous solution predicted for now (hanging if there is none)."""
+        if self._last is None:
+            return np.zeros(4)
+        dt = self.nmpc.ocp.spec.dt_s
+        states = self._last.states
+        s = min(max(elapsed_s / dt, 0.0), len(states) - 1.0)
+        lo = math.floor(s)
+        hi = min(lo + 1, len(states) - 1)
+        frac = s - lo
+        return np.asarray((1 - frac) * states[lo, 9:13] + frac * states[hi, 9:13])
