@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["FallbackGains", "hold_position"]
+__all__ = ["FallbackGains", "hold_position", "tilt_for"]
 
 FloatArray = npt.NDArray[np.float64]
 GRAVITY = 9.80665
@@ -41,7 +41,14 @@ def hold_position(x: FloatArray, target_m: FloatArray, yaw_rad: float, gains: Fa
     norm = float(np.linalg.norm(accel))
     if norm > a_max:
         accel = accel * (a_max / norm)
-    forward = math.cos(yaw_rad) * accel[0] + math.sin(yaw_rad) * accel[1]
-    left = -math.sin(yaw_rad) * accel[0] + math.cos(yaw_rad) * accel[1]
+    roll, pitch = tilt_for(accel, yaw_rad)
     climb = float(np.clip(g.climb_per_s * err[2], -g.max_climb_m_s, g.max_climb_m_s)) + hover_climb_m_s
-    return np.array([-math.atan2(left, GRAVITY), math.atan2(forward, GRAVITY), yaw_rad, climb])
+    return np.array([roll, pitch, yaw_rad, climb])
+
+
+def tilt_for(accel_en: FloatArray, yaw_rad: float) -> tuple[float, float]:
+    """Roll and pitch (FLU in ENU) that tilt the thrust to accelerate by accel_en (east, north) at yaw_rad:
+    a positive pitch tilts it ahead, a positive roll to the right (-y, so "left" enters negated)."""
+    forward = math.cos(yaw_rad) * accel_en[0] + math.sin(yaw_rad) * accel_en[1]
+    left = -math.sin(yaw_rad) * accel_en[0] + math.cos(yaw_rad) * accel_en[1]
+    return -math.atan2(left, GRAVITY), math.atan2(forward, GRAVITY)

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from cableflight.control.fallback import tilt_for
 from cableflight.frames import cable_state
 from cableflight.mavlink.ardupilot import (
     GUID_OPTIONS_THRUST_AS_THRUST,
@@ -605,10 +606,7 @@ class SimulatedCopter:
         if norm > a_max:
             accel *= a_max / norm
         yaw = self.yaw_target
-        forward = math.cos(yaw) * accel[0] + math.sin(yaw) * accel[1]
-        left = -math.sin(yaw) * accel[0] + math.cos(yaw) * accel[1]
-        # FLU: a positive pitch tilts the thrust ahead, a positive roll to the right (-y, "left" negative).
-        pitch, roll = math.atan2(forward, GRAVITY), -math.atan2(left, GRAVITY)
+        roll, pitch = tilt_for(accel, yaw)
         if descend_m_s is not None:
             climb = -descend_m_s
         else:
