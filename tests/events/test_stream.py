@@ -61,3 +61,19 @@ def test_hdf5_is_written_dsec_style(tmp_path: Path) -> None:
     k = 7
     assert t[ms_to_idx[k]] >= k * 1000 and (ms_to_idx[k] == 0 or t[ms_to_idx[k] - 1] < k * 1000)
     np.testing.assert_array_equal(np.concatenate(list(open_events(path).chunks())), events)
+
+
+def test_text_blocks_keep_line_numbers_and_order_across_blocks(tmp_path: Path) -> None:
+    from cableflight.errors import InputFileError
+    from cableflight.events.formats.text import iter_text
+
+    path = tmp_path / "e.txt"
+    lines = ["# sensor 346 260\n"] + [f"{k / 1000:.6f} 1 2 1\n" for k in range(10)]
+    lines[8] = "0.000100 1 2 1\n"  # line 9 goes back in time, in the second block of 5 lines
+    path.write_text("".join(lines))
+    with pytest.raises(InputFileError, match=r"e.txt: line 9: time goes backwards"):
+        list(iter_text(path, block_lines=5))
+    lines[8] = "0.007000 1 2 x\n"
+    path.write_text("".join(lines))
+    with pytest.raises(InputFileError, match=r"e.txt: line 9: not numbers"):
+        list(iter_text(path, block_lines=5))

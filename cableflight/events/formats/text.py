@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from itertools import islice
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +11,7 @@ import numpy as np
 from cableflight.errors import InputFileError
 from cableflight.events.types import EventArray, Recording, make_events, validate_events
 
-__all__ = ["read_text", "write_text"]
+__all__ = ["iter_text", "read_text", "text_resolution", "write_text"]
 
 
 def write_text(path: Path, events: EventArray, width: int, height: int) -> None:
@@ -51,36 +53,65 @@ def _sensor_from_header(lines: list[str]) -> tuple[int | None, int | None]:
     return None, None
 
 
+def text_resolution(path: Path) -> tuple[int | None, int | None]:
+    """The sensor size from the header comment (first lines only)."""
+    with path.open("r", encoding="ascii", errors="replace") as fh:
+        return _sensor_from_header(list(islice(fh, 20)))
+
+
 def read_text(path: Path) -> Recording:
-    """Parse the whole file with numpy; on any bad line, report its number."""
-    try:
-        text = path.read_text(encoding="ascii")
-    except UnicodeDecodeError as exc:
-        raise InputFileError(f"{path}: not a text event file (byte {exc.start} is not ASCII)") from None
-    lines = text.splitlines()
+    """Parse the whole file with numpy, a block of lines at a time; on any bad line, report its number."""
+    chunks = list(iter_text(path))
+    events = np.concatenate(chunks) if chunks else make_events(*(np.zeros(0),) * 4)
+    width, height = text_resolution(path)
+    return Recording(events=events, width=width, height=height, format="text")
+
+
+def iter_text(path: Path, block_lines: int = 1 << 19) -> Iterator[EventArray]:
+    """The events, block_lines lines at a time (never the whole file in memory)."""
+    width, height = text_resolution(path)
+    offset, last_t = 0, None
+    with path.open("r", encoding="ascii") as fh:
+        while True:
+            try:
+                lines = list(islice(fh, block_lines))
+            except UnicodeDecodeError:
+                raise InputFileError(f"{path}: not a text event file (a non-ASCII byte after line {offset})") from None
+            if not lines:
+                return
+            events = _parse_block(path, lines, offset, last_t, width, height)
+            offset += len(lines)
+            if len(events):
+                last_t = int(events["t"][-1])
+            yield events
+
+
+def _parse_block(path: Path, lines: list[str], offset: int, last_t: int | None, width: int | None,
+                 height: int | None) -> EventArray:
+    """One block of lines (the first is line offset + 1) as events, checked as the whole file would be."""
     body = [ln.split("#", 1)[0] for ln in lines]
     try:
         values = np.array(" ".join(body).split(), dtype=np.float64)
     except ValueError:
         number, why = _first_bad_line(lines)
-        raise InputFileError(f"{path}: line {number}: {why}") from None
+        raise InputFileError(f"{path}: line {offset + number}: {why}") from None
     if values.size % 4:
         number, why = _first_bad_line(lines)
-        raise InputFileError(f"{path}: line {number}: {why}")
+        raise InputFileError(f"{path}: line {offset + number}: {why}")
     table = values.reshape(-1, 4)
     xyp = table[:, 1:]
     if np.any(xyp != np.round(xyp)) or np.any(xyp[:, :2] < 0) or np.any((xyp[:, 2] != 0) & (xyp[:, 2] != 1)):
         number, why = _first_bad_line(lines)
-        raise InputFileError(f"{path}: line {number}: {why}")
+        raise InputFileError(f"{path}: line {offset + number}: {why}")
     if xyp.size and xyp[:, :2].max() > np.iinfo(np.uint16).max:
         raise InputFileError(f"{path}: pixel coordinate {int(xyp[:, :2].max())} does not fit 16 bits")
-    width, height = _sensor_from_header(lines)
     t_us = np.round(table[:, 0] * 1e6).astype(np.int64)
-    backwards = np.flatnonzero(t_us[1:] < t_us[:-1])
+    previous = np.concatenate([[t_us[0] if last_t is None else last_t], t_us[:-1]]) if t_us.size else t_us
+    backwards = np.flatnonzero(t_us < previous)
     if backwards.size:
         data_lines = [n for n, b in enumerate(body, start=1) if b.strip()]
-        i = int(backwards[0]) + 1
-        raise InputFileError(f"{path}: line {data_lines[i]}: time goes backwards ({table[i, 0]} s)")
+        i = int(backwards[0])
+        raise InputFileError(f"{path}: line {offset + data_lines[i]}: time goes backwards ({table[i, 0]} s)")
     events = make_events(t_us, table[:, 1], table[:, 2], table[:, 3])
     validate_events(events, str(path), width, height)
-    return Recording(events=events, width=width, height=height, format="text")
+    return events
