@@ -1,9 +1,9 @@
 """`open_events(path)`: any event file, its resolution and duration, and its events in bounded chunks.
 
 HDF5 (slices of the datasets), AEDAT 4.0 and 3.1 (packet by packet), AEDAT 2.0 (blocks of records) and bags
-(message by message) and RPG text (blocks of lines) are streamed: a 1 GB recording is read a chunk at a time,
-never whole (tested with tracemalloc). The project's .npz (a compressed zip of whole columns) is read whole
-and handed out in chunks.
+(message by message), RPG text (blocks of lines) and the project's .npz (its four compressed column members
+decompressed in step) are all streamed: a 1 GB recording is read a chunk at a time, never whole (tested
+with tracemalloc).
 """
 
 from __future__ import annotations
@@ -127,16 +127,18 @@ def _aedat4_chunks(path: Path) -> Iterator[EventArray]:
 
 
 def _streamers() -> dict[str, Any]:
-    from cableflight.events.formats import aedat, rosbag, text
+    from cableflight.events.formats import aedat, npz, rosbag, text
 
-    return {"hdf5": _hdf5_chunks, "aedat4": _aedat4_chunks, "aedat2": aedat.iter_aedat2, "text": text.iter_text,
+    return {"npz": npz.iter_npz, "hdf5": _hdf5_chunks, "aedat4": _aedat4_chunks, "aedat2": aedat.iter_aedat2,
+            "text": text.iter_text,
             "aedat3.1": aedat.iter_aedat31, "rosbag": rosbag.iter_rosbag, "rosbag2": rosbag.iter_rosbag}
 
 
 def _resolutions() -> dict[str, Any]:
-    from cableflight.events.formats import aedat, rosbag, text
+    from cableflight.events.formats import aedat, npz, rosbag, text
 
-    return {"hdf5": _hdf5_resolution, "aedat4": _aedat4_resolution, "aedat2": aedat.aedat2_resolution,
+    return {"npz": npz.npz_resolution, "hdf5": _hdf5_resolution, "aedat4": _aedat4_resolution,
+            "aedat2": aedat.aedat2_resolution,
             "text": text.text_resolution,
             "aedat3.1": aedat.aedat31_resolution, "rosbag": rosbag.rosbag_resolution,
             "rosbag2": rosbag.rosbag_resolution}

@@ -33,7 +33,7 @@ def test_every_format_streams_the_same_events(tmp_path: Path, suffix: str) -> No
     assert f.duration_us() == int(events["t"][-1])
 
 
-@pytest.mark.parametrize("suffix", [".h5", ".aedat4", ".bag"])
+@pytest.mark.parametrize("suffix", [".h5", ".aedat4", ".bag", ".npz"])
 def test_large_files_stream_in_bounded_memory(tmp_path: Path, suffix: str) -> None:
     n = 6_000_000  # ~80 MB of events
     path = tmp_path / f"big{suffix}"
