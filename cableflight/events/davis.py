@@ -20,8 +20,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from cableflight.errors import CableflightError
-from cableflight.events.davis_words import DecoderState, decode_words
+from cableflight.events.davis_words import DecoderState, ImuParser, decode_words
 from cableflight.events.types import EventArray
 
 if TYPE_CHECKING:
@@ -45,6 +47,7 @@ DVS_SIZE_COLUMNS, DVS_SIZE_ROWS, DVS_ORIENTATION, DVS_RUN = 0, 1, 2, 3
 DVS_WAIT_ON_STALL, DVS_EXTERNAL_AER = 4, 5
 DVS_FILTER_BA_ENABLE, DVS_FILTER_BA_TIME, DVS_FILTER_REFRACTORY_ENABLE, DVS_FILTER_REFRACTORY_TIME = 30, 31, 32, 33
 APS_RUN, IMU_RUN_ACCEL, IMU_RUN_GYRO, IMU_RUN_TEMP, EXTINPUT_RUN = 4, 2, 3, 4, 0
+IMU_ORIENTATION = 1  # read-only: bit 2 flip x, bit 1 flip y, bit 0 flip z
 USB_RUN, USB_EARLY_PACKET_DELAY = 0, 1
 SYSINFO_LOGIC_VERSION, SYSINFO_USB_CLOCK, SYSINFO_CLOCK_DEVIATION, SYSINFO_LOGIC_PATCH = 0, 5, 6, 7
 
@@ -111,6 +114,7 @@ class DavisInfo:
     height: int
     invert_xy: bool
     usb_clock_mhz: float
+    imu_flip: tuple[bool, bool, bool] = (False, False, False)
 
 
 def find_davis(serial: str | None = None, backend: Any = None) -> Any:
@@ -166,6 +170,8 @@ class DavisCamera:
     error: Exception | None = None
     bytes_read: int = 0
     decoder: DecoderState | None = None
+    imu: bool = False  # run the IMU (accelerometer, gyroscope, temperature) too
+    on_imu: Callable[[np.ndarray], None] | None = None  # IMU samples (IMU_DTYPE) as they arrive
 
     # ---- set-up -------------------------------------------------------------------------------------
 
@@ -197,7 +203,9 @@ class DavisCamera:
         usb_clock = self.read(SYSINFO, SYSINFO_USB_CLOCK) * self.read(SYSINFO, SYSINFO_CLOCK_DEVIATION) / 1000.0
         if invert:
             width, height = height, width
-        self.info = DavisInfo(serial, firmware, logic, patch, width, height, invert, usb_clock)
+        orientation = self.read(IMU, IMU_ORIENTATION)
+        flips = (bool(orientation & 0b100), bool(orientation & 0b010), bool(orientation & 0b001))
+        self.info = DavisInfo(serial, firmware, logic, patch, width, height, invert, usb_clock, flips)
         return self.info
 
     def read(self, module: int, param: int) -> int:
@@ -255,10 +263,13 @@ class DavisCamera:
             raise DavisError(f"DAVIS bulk endpoint: {exc}") from None
         self.write(MUX, MUX_RUN_CHIP, 1)
         self.sleep(0.200)  # the bias generator settles
-        for param in ((USB, USB_RUN), (MUX, MUX_TIMESTAMP_RUN), (MUX, MUX_RUN)):
-            self.write(*param, 1)
+        for module, param in ((USB, USB_RUN), (MUX, MUX_TIMESTAMP_RUN), (MUX, MUX_RUN)):
+            self.write(module, param, 1)
         self.sleep(0.050)
         self.write(DVS, DVS_RUN, 1)
+        if self.imu:
+            for imu_param in (IMU_RUN_ACCEL, IMU_RUN_GYRO, IMU_RUN_TEMP):
+                self.write(IMU, imu_param, 1)
         self.write_many([(MUX, MUX_TIMESTAMP_RESET, 1), (MUX, MUX_TIMESTAMP_RESET, 0)])
         self._stop.clear()
         self.error = None
@@ -269,7 +280,7 @@ class DavisCamera:
         import usb.core
 
         info = self.info if self.info is not None else DavisInfo("", 0, 0, 0, 346, 260, False, 80.0)
-        state = DecoderState(info.width, info.height, info.invert_xy)
+        state = DecoderState(info.width, info.height, info.invert_xy, imu=ImuParser(flip=info.imu_flip))
         self.decoder = state
         while not self._stop.is_set():
             try:
@@ -283,6 +294,10 @@ class DavisCamera:
             events = decode_words(memoryview(data), state)
             if len(events):
                 on_events(events)
+            if state.imu_samples:
+                samples = state.take_imu()
+                if self.on_imu is not None:
+                    self.on_imu(samples)
 
     @property
     def streaming(self) -> bool:

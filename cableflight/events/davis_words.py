@@ -19,7 +19,8 @@ import numpy.typing as npt
 
 from cableflight.events.types import EVENT_DTYPE, EventArray
 
-__all__ = ["DecodeCounts", "DecoderState", "decode_words", "encode_events"]
+__all__ = ["IMU_DTYPE", "DecodeCounts", "DecoderState", "ImuParser", "decode_words", "encode_events", "encode_imu",
+           "imu_in_si"]
 
 WRAP = 0x8000
 _KNOWN_SPECIALS = frozenset(range(1, 18))
@@ -36,6 +37,66 @@ class DecodeCounts:
     resets: int = 0
 
 
+IMU_DTYPE = np.dtype([("t", "<i8"), ("accel", "<i2", 3), ("temperature", "<i2"), ("gyro", "<i2", 3)])
+_IMU_TEMP, _IMU_GYRO, _IMU_ACCEL = 1, 2, 4
+ImuRecord = tuple[int, list[int], int, list[int]]  # t, accel xyz, temperature, gyro xyz (raw counts)
+
+
+@dataclass
+class ImuParser:
+    """The IMU sample being assembled (it may straddle transfers), and the orientation flips.
+
+    From jAER's DAVIS FX3 reader (same FPGA word stream as libcaer): special 5 starts a sample; a misc8
+    word with code 3 says which parts follow (bit 2 accelerometer, bit 1 gyroscope, bit 0 temperature);
+    misc8 code 0 words carry the data bytes, high byte first: accel x, y, z, temperature, gyro x, y, z
+    (14 bytes); special 7 ends it, valid when all 14 were counted (absent parts are skipped in the count).
+    The IMU orientation register (module 3, parameter 1: bit 2 flip x, bit 1 y, bit 0 z) negates axes.
+    Values stay raw counts: their scale is the IMU's configured full range (see `imu_in_si`).
+    """
+
+    flip: tuple[bool, bool, bool] = (False, False, False)
+    count: int = 14
+    kind: int = 0
+    high: int = 0
+    values: list[int] = field(default_factory=lambda: [0] * 7)
+
+    def word(self, special: int | None, misc8_code: int | None, byte: int, t_us: int) -> ImuRecord | None:
+        """Feed one IMU-related word; a finished sample comes back as a tuple for IMU_DTYPE."""
+        if special == 5:
+            self.count, self.kind = 0, 0
+            return None
+        if special == 7:
+            done = self.count == 14
+            self.count = 14
+            v = self.values
+            return (t_us, v[0:3], v[3], v[4:7]) if done else None
+        if misc8_code == 3:
+            self.kind = (byte >> 5) & 7
+            first = ((_IMU_ACCEL, 0), (_IMU_TEMP, 6), (_IMU_GYRO, 8))
+            self.count = next((start for bit, start in first if self.kind & bit), 14)
+            return None
+        if misc8_code == 0 and self.count < 14:
+            self._data_byte(byte)
+        return None
+
+    def _data_byte(self, byte: int) -> None:
+        c = self.count
+        if c % 2 == 0:
+            self.high = byte
+        else:
+            value = int(np.int16(np.uint16((self.high << 8) | byte)))
+            slot = c // 2  # 0-2 accel, 3 temperature, 4-6 gyro
+            axis = slot if slot < 3 else slot - 4
+            if slot != 3 and self.flip[axis]:
+                value = -value
+            self.values[slot] = value
+            if c == 5 and not self.kind & _IMU_TEMP:
+                self.count += 2 if self.kind & _IMU_GYRO else 8
+            elif c == 7 and not self.kind & _IMU_GYRO:
+                self.count += 6
+        self.count += 1
+
+
 @dataclass
 class DecoderState:
     """The decoder's memory between transfers."""
@@ -48,6 +109,14 @@ class DecoderState:
     last_y: int = -1
     carry: bytes = b""
     counts: DecodeCounts = field(default_factory=DecodeCounts)
+    imu: ImuParser = field(default_factory=ImuParser)
+    imu_samples: list[ImuRecord] = field(default_factory=list)  # finished samples not yet taken (take_imu)
+
+    def take_imu(self) -> np.ndarray:
+        """The IMU samples decoded since the last call, as IMU_DTYPE."""
+        out = np.array(self.imu_samples, dtype=IMU_DTYPE)
+        self.imu_samples.clear()
+        return out
 
 
 def decode_words(buffer: bytes | bytearray | memoryview, state: DecoderState) -> EventArray:
@@ -87,7 +156,12 @@ def decode_words(buffer: bytes | bytearray | memoryview, state: DecoderState) ->
     if state.invert_xy:
         xs, ys = ys, xs
     ok = (ys >= 0) & (ys < state.height) & (xs < state.width) & (xs >= 0)
-    _count(state.counts, hi, val, reset, y_word, int(np.count_nonzero(~ok)))
+    special = hi == 0
+    misc8 = hi == 5
+    _count(state.counts, hi, val, special, misc8, reset, y_word, int(np.count_nonzero(~ok)))
+    # IMU samples come as specials 5 and 7 around misc8 words: most transfers have neither.
+    if misc8.any() or (special.any() and bool(np.any(np.isin(val[special], (5, 7))))):
+        _imu_words(state, hi, val, special, misc8, value, last_set)
     state.wrap_add = last_wrap_add
     state.current_t = int(value[last_set[-1]]) if last_set[-1] >= 0 else state.current_t
     state.last_y = int(val[last_y_at[-1]]) if last_y_at[-1] >= 0 else state.last_y
@@ -97,6 +171,21 @@ def decode_words(buffer: bytes | bytearray | memoryview, state: DecoderState) ->
     else:
         out["t"], out["x"], out["y"], out["p"] = ts[ok], xs[ok], ys[ok], ps[ok]
     return out
+
+
+def _imu_words(state: DecoderState, hi: np.ndarray, val: np.ndarray, special: np.ndarray, misc8: np.ndarray,
+               value: np.ndarray, last_set: np.ndarray) -> None:
+    """The few IMU words (specials 5 and 7, misc8 codes 0 and 3) through the sample parser, in order."""
+    at = np.flatnonzero(special | misc8)
+    data = val[at]
+    keep = np.where(hi[at] == 0, (data == 5) | (data == 7), ((data >> 8) == 0) | ((data >> 8) == 3))
+    at = at[keep]
+    for i in at.tolist():  # a few per IMU sample (at most 1 kHz): not a per-event loop
+        t = int(value[last_set[i]]) if last_set[i] >= 0 else state.current_t
+        v = int(val[i])
+        sample = state.imu.word(v if hi[i] == 0 else None, (v >> 8) if hi[i] == 5 else None, v & 0xFF, t)
+        if sample is not None:
+            state.imu_samples.append(sample)
 
 
 def _wrap_base(multiplier: npt.NDArray[np.int64], reset: npt.NDArray[np.bool_], idx: npt.NDArray[np.int32],
@@ -109,14 +198,15 @@ def _wrap_base(multiplier: npt.NDArray[np.int64], reset: npt.NDArray[np.bool_], 
 
 
 def _count(counts: DecodeCounts, hi: npt.NDArray[np.integer], val: npt.NDArray[np.integer],
-           reset: npt.NDArray[np.bool_], y_word: npt.NDArray[np.bool_], bad_x: int) -> None:
-    special_vals = val[hi == 0]
+           special: npt.NDArray[np.bool_], misc8: npt.NDArray[np.bool_], reset: npt.NDArray[np.bool_],
+           y_word: npt.NDArray[np.bool_], bad_x: int) -> None:
+    special_vals = val[special]
     if len(special_vals):
         known = (special_vals >= 1) & (special_vals <= max(_KNOWN_SPECIALS))
         counts.resets += int(np.count_nonzero(reset))
         counts.specials += int(np.count_nonzero(known)) - int(np.count_nonzero(reset))
         counts.unknown += int(np.count_nonzero(~known))
-    counts.skipped_aps_imu += int(np.count_nonzero((hi >= 4) & (hi <= 6)))
+    counts.skipped_aps_imu += int(np.count_nonzero(misc8)) + int(np.count_nonzero((hi == 4) | (hi == 6)))
     counts.out_of_range += bad_x + int(np.count_nonzero(hi == 1)) - int(np.count_nonzero(y_word))
 
 
@@ -150,3 +240,24 @@ def encode_events(events: EventArray, start_with_reset: bool = True) -> bytes:
         raise ValueError("events must be time-ordered, with gaps below 0x0FFF wraps (134 s)")
     head = np.array([0x0001], dtype=np.uint16) if start_with_reset else np.empty(0, dtype=np.uint16)
     return np.concatenate([head, words]).astype("<u2").tobytes()
+
+
+def encode_imu(samples: np.ndarray, t_us: int) -> bytes:
+    """The words an IMU sample group makes (all three parts), at the current time t_us: for tests."""
+    words: list[int] = []
+    for sample in samples:
+        words += [0x0005, 0x5000 | (3 << 8) | (0b111 << 5)]
+        raw = [*sample["accel"].tolist(), int(sample["temperature"]), *sample["gyro"].tolist()]
+        for value in raw:
+            u = value & 0xFFFF
+            words += [0x5000 | (u >> 8), 0x5000 | (u & 0xFF)]
+        words.append(0x0007)
+    return np.array(words, dtype="<u2").tobytes()
+
+
+def imu_in_si(samples: np.ndarray, accel_range_g: float, gyro_range_deg_s: float) -> dict[str, np.ndarray]:
+    """Accelerations (m/s^2) and rates (rad/s) from raw counts, for the full ranges the IMU is set to
+    (counts span +-32768 over +-range). Temperature stays in counts: its scale depends on the IMU chip."""
+    accel = samples["accel"].astype(float) / 32768.0 * accel_range_g * 9.80665
+    gyro = np.radians(samples["gyro"].astype(float) / 32768.0 * gyro_range_deg_s)
+    return {"t_us": samples["t"].copy(), "accel_m_s2": accel, "gyro_rad_s": gyro}

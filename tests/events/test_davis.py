@@ -166,3 +166,25 @@ def test_the_source_reconnects_after_an_unplug() -> None:
             await body()
 
     asyncio.run(bounded())
+
+
+def test_imu_samples_reach_their_callback_with_the_orientation_applied() -> None:
+    from cableflight.events.davis import IMU, IMU_RUN_ACCEL, IMU_RUN_GYRO, IMU_RUN_TEMP
+    from cableflight.events.davis_words import IMU_DTYPE, encode_imu
+
+    device = FakeDavis()
+    device.registers[(IMU, 1)] = 0b100  # the IMU chip is mounted with x flipped
+    got: list[np.ndarray] = []
+    camera = _camera(device)
+    camera.imu, camera.on_imu = True, got.append
+    camera.start(lambda _e: None)
+    sample = np.zeros(1, dtype=IMU_DTYPE)
+    sample["accel"], sample["gyro"], sample["temperature"] = [[10, 20, 8192]], [[1, 2, 3]], 99
+    device.feed(encode_events(np.zeros(1, dtype=EVENT_DTYPE)) + encode_imu(sample, 0))
+    deadline = time.monotonic() + 5
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.01)
+    camera.stop()
+    assert got and got[0]["accel"].tolist() == [[-10, 20, 8192]] and got[0]["gyro"].tolist() == [[-1, 2, 3]]
+    runs = [(m, p, v) for m, p, v in device.writes() if m == IMU and v == 1]
+    assert {p for _m, p, _v in runs} == {IMU_RUN_ACCEL, IMU_RUN_GYRO, IMU_RUN_TEMP}

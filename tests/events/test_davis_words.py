@@ -66,3 +66,44 @@ def test_garbage_never_crashes() -> None:
     for _ in range(50):
         ev = decode_words(rng.integers(0, 256, int(rng.integers(0, 5000)), dtype=np.uint8).tobytes(), state)
         assert np.all(ev["x"] < 346) and np.all(ev["y"] < 260)
+
+
+def test_imu_samples_decode_into_their_own_stream_across_transfer_splits() -> None:
+    from cableflight.events.davis_words import IMU_DTYPE, encode_imu, imu_in_si
+
+    events = _events([5, 1, 2, 40_000, 3], [1, 2, 3, 4, 5], [6, 7, 8, 9, 10], [1, 0, 1, 0, 1])
+    imu = np.zeros(2, dtype=IMU_DTYPE)
+    imu["accel"] = [[100, -200, 8192], [-32768, 32767, 0]]
+    imu["temperature"] = [1234, -5]
+    imu["gyro"] = [[1, -1, 655], [0, 7, -7]]
+    raw = encode_events(events)
+    words = np.frombuffer(raw, dtype="<u2")
+    # IMU groups after the 2nd and the 5th event's words (their time is that event's time)
+    cut = len(words) // 2
+    stream = raw[: 2 * cut] + encode_imu(imu[:1], 0) + raw[2 * cut :] + encode_imu(imu[1:], 0)
+    state, got = DecoderState(), []
+    for pos in range(0, len(stream), 7):  # odd splits through the IMU bytes too
+        got.append(decode_words(stream[pos : pos + 7], state))
+    np.testing.assert_array_equal(np.concatenate(got), events)
+    samples = state.take_imu()
+    assert len(samples) == 2 and len(state.take_imu()) == 0
+    np.testing.assert_array_equal(samples["accel"], imu["accel"])
+    np.testing.assert_array_equal(samples["gyro"], imu["gyro"])
+    np.testing.assert_array_equal(samples["temperature"], imu["temperature"])
+    assert samples["t"][1] == events["t"][-1]  # the end word's time: the last event's
+    si = imu_in_si(samples, accel_range_g=4.0, gyro_range_deg_s=500.0)
+    assert si["accel_m_s2"][0, 2] == np.float64(8192 / 32768 * 4 * 9.80665)
+
+
+def test_imu_orientation_flips_and_an_incomplete_sample_is_dropped() -> None:
+    from cableflight.events.davis_words import IMU_DTYPE, ImuParser, encode_imu
+
+    imu = np.zeros(1, dtype=IMU_DTYPE)
+    imu["accel"], imu["gyro"] = [[1, 2, 3]], [[4, 5, 6]]
+    state = DecoderState(imu=ImuParser(flip=(True, False, True)))
+    decode_words(encode_imu(imu, 0), state)
+    s = state.take_imu()
+    assert s["accel"].tolist() == [[-1, 2, -3]] and s["gyro"].tolist() == [[-4, 5, -6]]
+    cut = encode_imu(imu, 0)
+    decode_words(cut[:20] + cut[-2:], state)  # start, type, some bytes, end: not all 14
+    assert len(state.take_imu()) == 0
