@@ -37,3 +37,17 @@ def test_a_damaged_bag_is_one_line(tmp_path: Path) -> None:
     path.write_bytes(data[: len(data) // 2])
     with pytest.raises(InputFileError, match=r"e.bag: cannot read the bag"):
         read_events(path)
+
+
+def test_a_damaged_ros2_bag_is_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "e.rosbag2"
+    write_events(path, _events(100), 346, 260)
+    (path / "metadata.yaml").write_text("garbage: [")
+    with pytest.raises(InputFileError) as err:
+        read_events(path)
+    assert "cannot read the bag" in str(err.value) and "\n" not in str(err.value)
+    write_events(tmp_path / "f.rosbag2", _events(100), 346, 260)
+    db = next(p for p in (tmp_path / "f.rosbag2").iterdir() if p.suffix in (".db3", ".mcap"))
+    db.write_bytes(db.read_bytes()[:100])
+    with pytest.raises(InputFileError, match="cannot read the bag"):
+        read_events(tmp_path / "f.rosbag2")

@@ -83,7 +83,8 @@ def iter_rosbag(path: Path, size: list[int] | None = None) -> Iterator[EventArra
                     size.extend((width, height))
                 yield events
     except (AnyReaderError, Ros1ReaderError, Ros2ReaderError, struct.error, KeyError) as exc:
-        raise InputFileError(f"{path}: cannot read the bag: {exc}") from None
+        why = " ".join(str(exc).split())  # rosbags quotes YAML errors over several lines: one line here
+        raise InputFileError(f"{path}: cannot read the bag: {why}") from None
 
 
 def _parse_ros1(raw: bytes, path: Path) -> tuple[int, int, EventArray]:
