@@ -6,13 +6,15 @@ parameter (wValue = module, wIndex = parameter), 0xC2 writes several (6 bytes ea
 libcaer's: everything off, clear the bulk endpoint's halt, bias generator on (200 ms to settle), USB and
 timestamps and the multiplexer on (50 ms), then the DVS; a timestamp reset follows, as rpg_dvs_ros does.
 
-pyusb has no asynchronous transfers: the reader thread asks for `transfers` x 8192 bytes per read, so
-libusb keeps that many packets' worth queued, which is what several transfers in flight buy.
+pyusb has no asynchronous transfers, so libcaer's 8 x 8 KB transfers in flight are approximated: one thread
+only reads (64 KB per request, the next asked for as soon as one returns, a few tens of microseconds later)
+and hands the bytes to a second thread that decodes; the endpoint is never left idle for a decode.
 """
 
 from __future__ import annotations
 
 import contextlib
+import queue
 import struct
 import threading
 import time
@@ -37,6 +39,7 @@ REQUIRED_FIRMWARE, REQUIRED_LOGIC, MIN_LOGIC_PATCH = 6, 18, 1
 REQUEST_CONFIG, REQUEST_CONFIG_MULTIPLE = 0xBF, 0xC2
 DATA_ENDPOINT = 0x82
 TRANSFER_BYTES, TRANSFERS = 8192, 8
+RAW_QUEUE_TRANSFERS = 512  # 32 MB of raw words between the reader and the decoder: a second at 12 Mev/s
 READ_TIMEOUT_MS = 100  # short, so the thread notices a stop request within a tenth of a second
 UDEV_RULE = 'SUBSYSTEM=="usb", ATTR{idVendor}=="152a", ATTR{idProduct}=="84[0-1]?", MODE="0666"'
 
@@ -171,6 +174,9 @@ class DavisCamera:
     bytes_read: int = 0
     decoder: DecoderState | None = None
     imu: bool = False  # run the IMU (accelerometer, gyroscope, temperature) too
+    transfers_dropped: int = 0
+    _decoder_thread: threading.Thread | None = None
+    _raw: queue.Queue[Any] = field(default_factory=queue.Queue)
     on_imu: Callable[[np.ndarray], None] | None = None  # IMU samples (IMU_DTYPE) as they arrive
 
     # ---- set-up -------------------------------------------------------------------------------------
@@ -273,15 +279,18 @@ class DavisCamera:
         self.write_many([(MUX, MUX_TIMESTAMP_RESET, 1), (MUX, MUX_TIMESTAMP_RESET, 0)])
         self._stop.clear()
         self.error = None
-        self._thread = threading.Thread(target=self._read_loop, args=(on_events,), name="davis-reader", daemon=True)
+        self._raw = queue.Queue(maxsize=RAW_QUEUE_TRANSFERS)
+        self._thread = threading.Thread(target=self._read_loop, name="davis-reader", daemon=True)
+        self._decoder_thread = threading.Thread(target=self._decode_loop, args=(on_events,), name="davis-decoder",
+                                                daemon=True)
         self._thread.start()
+        self._decoder_thread.start()
 
-    def _read_loop(self, on_events: Callable[[EventArray], None]) -> None:
+    def _read_loop(self) -> None:
+        """Only read: the next read is asked for as soon as one returns, decoding happens elsewhere."""
         import usb.core
 
-        info = self.info if self.info is not None else DavisInfo("", 0, 0, 0, 346, 260, False, 80.0)
-        state = DecoderState(info.width, info.height, info.invert_xy, imu=ImuParser(flip=info.imu_flip))
-        self.decoder = state
+        raw = self._raw
         while not self._stop.is_set():
             try:
                 data = self.device.read(DATA_ENDPOINT, TRANSFER_BYTES * TRANSFERS, timeout=READ_TIMEOUT_MS)
@@ -289,8 +298,22 @@ class DavisCamera:
                 continue
             except usb.core.USBError as exc:  # unplugged, or the bus failed: the source decides
                 self.error = DavisError(f"DAVIS read failed: {exc}")
-                return
+                break
             self.bytes_read += len(data)
+            try:
+                raw.put_nowait(data)
+            except queue.Full:  # the decoder fell behind by a whole queue: drop the oldest transfer
+                with contextlib.suppress(queue.Empty):
+                    raw.get_nowait()
+                    self.transfers_dropped += 1
+                raw.put_nowait(data)
+        raw.put(None)  # tells the decoder there is no more
+
+    def _decode_loop(self, on_events: Callable[[EventArray], None]) -> None:
+        info = self.info if self.info is not None else DavisInfo("", 0, 0, 0, 346, 260, False, 80.0)
+        state = DecoderState(info.width, info.height, info.invert_xy, imu=ImuParser(flip=info.imu_flip))
+        self.decoder = state
+        while (data := self._raw.get()) is not None:
             events = decode_words(memoryview(data), state)
             if len(events):
                 on_events(events)
@@ -301,14 +324,15 @@ class DavisCamera:
 
     @property
     def streaming(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._decoder_thread is not None and self._decoder_thread.is_alive()
 
     def stop(self) -> None:
         """Stop the reader, then turn everything off (ignoring a device that is already gone)."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-        self._thread = None
+        for thread in (self._thread, self._decoder_thread):
+            if thread is not None:
+                thread.join(2.0)
+        self._thread = self._decoder_thread = None
         if self.error is None:
             with contextlib.suppress(DavisError):  # unplugged while stopping: nothing left to turn off
                 self._all_off()
