@@ -188,3 +188,24 @@ def test_imu_samples_reach_their_callback_with_the_orientation_applied() -> None
     assert got and got[0]["accel"].tolist() == [[-10, 20, 8192]] and got[0]["gyro"].tolist() == [[-1, 2, 3]]
     runs = [(m, p, v) for m, p, v in device.writes() if m == IMU and v == 1]
     assert {p for _m, p, _v in runs} == {IMU_RUN_ACCEL, IMU_RUN_GYRO, IMU_RUN_TEMP}
+
+
+def test_aps_words_and_garbage_on_the_wire_do_not_stop_the_stream() -> None:
+    rng = np.random.default_rng(8)
+    device = FakeDavis()
+    got: list[np.ndarray] = []
+    camera = _camera(device)
+    camera.start(got.append)
+    aps = np.array([0x4000 | 123, 0x4FFF, 0x6001], dtype="<u2").tobytes()  # APS samples and misc10: skipped
+    device.feed(aps + rng.integers(0, 256, 4097, dtype=np.uint8).tobytes())  # garbage, an odd length too
+    after = np.zeros(500, dtype=EVENT_DTYPE)
+    after["t"] = 5_000_000 + np.arange(500) * 7
+    after["x"], after["y"], after["p"] = np.arange(500) % 346, np.arange(500) % 260, np.arange(500) % 2
+    device.feed(b"\x00" + encode_events(after))  # the odd byte realigns the words; the reset resynchronises
+    deadline = time.monotonic() + 5
+    while (not got or got[-1]["t"][-1] != after["t"][-1]) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    camera.stop()
+    delivered = np.concatenate(got)
+    np.testing.assert_array_equal(delivered[-500:], after)
+    assert camera.decoder is not None and camera.decoder.counts.skipped_aps_imu >= 3
