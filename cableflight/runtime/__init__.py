@@ -1,0 +1,1 @@
+"""Runtime helpers for the daemon: systemd notification, and (later) supervision and mailboxes."""
