@@ -248,7 +248,10 @@ def sitl(args: argparse.Namespace) -> int:
     server = SitlServer(vehicle, args.host, args.port, args.speedup)
     print(f"simulated ArduCopter on tcp:{args.host}:{args.port} (speedup {args.speedup:g}); Ctrl-C stops it",
           file=sys.stderr)
-    asyncio.run(server.run())
+    try:
+        asyncio.run(server.run())
+    except OSError as exc:  # the port is taken (ArduPilot SITL itself?) or the address is not ours
+        raise CableflightError(f"tcp:{args.host}:{args.port}: cannot listen: {exc.strerror or exc}") from None
     return 0
 
 

@@ -196,3 +196,15 @@ def test_mission_upload_to_nobody_is_one_line(capsys: pytest.CaptureFixture[str]
     # The link logs its failed connect (a structured log line); the error itself is one line, no traceback.
     assert err.splitlines()[-1] == "cableflight: error: tcp:127.0.0.1:9: no autopilot heartbeat within 0.5 s"
     assert "Traceback" not in err
+
+
+def test_sitl_on_a_taken_port_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert main(["sitl", "--port", str(port)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"cableflight: error: tcp:127.0.0.1:{port}: cannot listen")

@@ -53,7 +53,8 @@ class SitlServer:
     @property
     def bound_port(self) -> int:
         """The port actually listened on (useful with port 0)."""
-        assert self._server is not None
+        if self._server is None:
+            raise RuntimeError("the server is not listening yet (await ready first)")
         return int(self._server.sockets[0].getsockname()[1])
 
     async def run(self) -> None:
