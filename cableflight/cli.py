@@ -33,6 +33,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -133,7 +143,8 @@ def _add_events(sub: Any) -> None:
     convert.add_argument("--height", type=int, default=260)
     view = verbs.add_parser("view", help="the u-v-t point cloud of one window and its filtered stages")
     view.add_argument("file", type=Path, metavar="FILE")
-    view.add_argument("--at", type=float, required=True, metavar="T", help="window end, s after the first event")
+    view.add_argument("--at", type=_non_negative_float, required=True, metavar="T",
+                      help="window end, s after the first event")
     view.add_argument("--out", type=Path, required=True, metavar="PNG")
     view.add_argument("--config", type=Path, metavar="CONFIG", help="voxel and cluster settings")
 
