@@ -1,0 +1,36 @@
+"""The live simulated camera, driven by the plant, gives events the estimator turns back into the swing."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cableflight.estimation.attitude import AttitudeTrack
+from cableflight.estimation.pipeline import CableEstimator
+from cableflight.sim.live_camera import LiveCamera
+from cableflight.sim.plant import Plant, PlantParams, PlantState
+from cableflight.sim.scenes import make_scene
+
+
+def test_a_plant_swing_seen_live_is_estimated() -> None:
+    spec = make_scene("indoor", 3)
+    params = PlantParams(cable_length_m=spec.config.cable.length_m + spec.load_radius_m, mass_kg=1e6,
+                         compensated_mass_kg=1e6, vehicle_drag_N_s2_m2=0.0, load_drag_area_m2=0.0)
+    plant = Plant(params, PlantState.at_rest([0.0, 0.0, 3.0], phi_L_rad=np.radians(8.0), theta_L_rad=np.radians(12.0)))
+    hover = [0.0, 0.0, 0.0, params.tau_z_s * plant.tension_N / (params.mass_kg * params.gain_z)]
+    camera, estimator = LiveCamera(spec, seed=3), CableEstimator(spec.config)
+    level = AttitudeTrack.level()
+    errors = []
+    pending = []
+    for k in range(2000):  # 2 s at 1 kHz
+        t_us = k * 1000
+        s = plant.state
+        pending.append(camera.step(t_us, s.position_m, s.attitude_rad, s.n))
+        if k % 5 == 4:  # an estimator update every 5 ms, as configured
+            est = estimator.update(np.concatenate(pending), t_us, level)
+            pending = []
+            truth = s.model_state()[9:11]
+            if est.valid and t_us > 500_000:
+                errors.append(np.degrees([est.phi_L - truth[0], est.theta_L - truth[1]]))
+        plant.advance(hover, 0.001)
+    rmse = np.sqrt(np.mean(np.square(errors), axis=0))
+    assert len(errors) > 200 and rmse.max() < 2.0, rmse
