@@ -15,8 +15,10 @@ from cableflight.mission.failsafe import Tier, Verdict
 
 __all__ = [
     "Action",
+    "Airborne",
     "Event",
     "FlightState",
+    "LaunchFailed",
     "LinkDown",
     "LinkUp",
     "MissionComplete",
@@ -37,6 +39,7 @@ class FlightState(Enum):
     IDLE = "idle"  # no autopilot
     CONNECTED = "connected"  # autopilot alive; preflight not passed
     READY = "ready"  # preflight passed; waiting for the operator
+    TAKEOFF = "takeoff"  # the operator started: GUIDED, arm, climb to the mission's first height
     ACTIVE = "active"  # flying the mission: streaming NMPC targets
     HOLD = "hold"  # handed to the autopilot's BRAKE/LOITER; the operator may resume
     RETURNING = "returning"  # autopilot RTL (battery)
@@ -56,6 +59,7 @@ class Action(Enum):
     MODE_RTL = "mode_rtl"
     MODE_LAND = "mode_land"
     RUN_PREFLIGHT = "run_preflight"
+    LAUNCH = "launch"  # GUIDED, arm and take off (skipped where the vehicle already flies in GUIDED)
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,6 +81,16 @@ class PreflightResult:
 @dataclass(frozen=True, slots=True)
 class OperatorStart:
     pass
+
+
+@dataclass(frozen=True, slots=True)
+class Airborne:
+    """The launch reached the mission's first height in GUIDED."""
+
+
+@dataclass(frozen=True, slots=True)
+class LaunchFailed:
+    reason: str
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,9 +127,10 @@ class Touchdown:
 
 
 Event = (LinkUp | LinkDown | PreflightResult | OperatorStart | OperatorStop | OperatorResume | VehicleMode
-         | SafetyVerdict | MissionComplete | Touchdown)
+         | SafetyVerdict | MissionComplete | Touchdown | Airborne | LaunchFailed)
 
-_FLYING = frozenset({FlightState.ACTIVE, FlightState.HOLD, FlightState.RETURNING, FlightState.LANDING})
+_FLYING = frozenset({FlightState.TAKEOFF, FlightState.ACTIVE, FlightState.HOLD, FlightState.RETURNING,
+                     FlightState.LANDING})
 _CONTROL = {Tier.NOMINAL: Action.CONTROL_NORMAL, Tier.PREDICT: Action.CONTROL_PREDICT,
             Tier.NO_SWING_FEEDBACK: Action.CONTROL_NO_SWING}
 
@@ -168,9 +183,24 @@ def _connected(event: Event) -> Transition | None:
 
 def _ready(event: Event) -> Transition | None:
     if isinstance(event, OperatorStart):
-        return Transition(FlightState.ACTIVE, (Action.START_STREAMING, Action.CONTROL_NORMAL), "operator start")
+        return Transition(FlightState.TAKEOFF, (Action.LAUNCH,), "operator start")
     if isinstance(event, PreflightResult) and not event.passed:
         return Transition(FlightState.CONNECTED, (), f"preflight no longer passes: {event.reason}")
+    return None
+
+
+def _takeoff(event: Event) -> Transition | None:
+    # Mode changes are the launch's own doing here (the vehicle may sit in LOITER until it sets GUIDED);
+    # the launch reports a pilot's interference as LaunchFailed.
+    if isinstance(event, Airborne):
+        return Transition(FlightState.ACTIVE, (Action.START_STREAMING, Action.CONTROL_NORMAL), "airborne in GUIDED")
+    if isinstance(event, LaunchFailed):
+        return Transition(FlightState.FAILSAFE, (Action.STOP_STREAMING,), f"launch failed: {event.reason}")
+    if isinstance(event, OperatorStop):
+        return Transition(FlightState.HOLD, (Action.STOP_STREAMING, Action.MODE_BRAKE), "operator stop")
+    # Cable verdicts wait for the air (a load on the ground is not a swing); battery and link do not.
+    if isinstance(event, SafetyVerdict) and event.verdict.tier >= Tier.RETURN:
+        return _active_verdict(event.verdict)
     return None
 
 
@@ -234,6 +264,7 @@ def _done(event: Event) -> Transition | None:
 
 _HANDLERS = {
     FlightState.IDLE: _idle, FlightState.CONNECTED: _connected, FlightState.READY: _ready,
-    FlightState.ACTIVE: _active, FlightState.HOLD: _hold, FlightState.RETURNING: _returning,
+    FlightState.TAKEOFF: _takeoff, FlightState.ACTIVE: _active, FlightState.HOLD: _hold,
+    FlightState.RETURNING: _returning,
     FlightState.LANDING: _landing_or_touchdown, FlightState.FAILSAFE: _failsafe, FlightState.DONE: _done,
 }
