@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -80,6 +81,7 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--duration", type=_positive_float, default=4.0, metavar="S")
     demo.add_argument("--seed", type=_seed, default=1, metavar="K")
 
+    _add_daemon(sub)
     _add_study(sub)
     _add_sitl(sub)
     _add_mission(sub)
@@ -90,6 +92,30 @@ def _build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--serial", help="which camera, when several are plugged in")
     rec.add_argument("--config", type=Path, metavar="CONFIG", help="its [davis] section: filters, biases")
     return parser
+
+
+def _add_daemon(sub: Any) -> None:
+    fly = sub.add_parser("fly", help="the flight-companion daemon (what systemd runs)")
+    fly.add_argument("--config", type=Path, required=True, metavar="CONFIG")
+    fly.add_argument("--connect", metavar="URL", help="overrides [mavlink] connect, e.g. tcp:127.0.0.1:5760")
+    fly.add_argument("--mission", type=Path, metavar="FILE", help="overrides [daemon] mission_file")
+    fly.add_argument("--auto-start", action="store_true",
+                     help="for SITL only: arm, take off and start once preflight passes (no operator)")
+    sim = sub.add_parser("sim", help="everything simulated: vehicle, camera, the real daemon; writes a report")
+    sim.add_argument("--mission", type=Path, metavar="FILE", help="default: a 5 m square at 5 m")
+    sim.add_argument("--config", type=Path, metavar="CONFIG", help="default: built-in")
+    sim.add_argument("--out", type=Path, default=Path("cableflight-sim"), metavar="DIR")
+    sim.add_argument("--timeout", type=_positive_float, default=300.0, metavar="S")
+    # A breeze by default: in still air a hanging cable does not move, and an event camera sees only motion.
+    sim.add_argument("--wind", type=float, default=1.0, metavar="M_S", help="mean wind from the west (default 1)")
+    sim.add_argument("--gust", type=float, default=0.7, metavar="M_S", help="gust standard deviation (default 0.7)")
+    ctl = sub.add_parser("ctl", help="operator commands to the running daemon")
+    ctl.add_argument("command", choices=["start", "stop", "resume", "status"])
+    ctl.add_argument("--socket", type=Path, metavar="PATH", help="default: [daemon] operator_socket of --config")
+    ctl.add_argument("--config", type=Path, metavar="CONFIG")
+    report = sub.add_parser("report", help="the flight report (plots, summary.json) from a flight log")
+    report.add_argument("log", type=Path, metavar="LOG", help="a log directory or one flight-*.jsonl")
+    report.add_argument("--out", type=Path, required=True, metavar="DIR")
 
 
 def _add_study(sub: Any) -> None:
@@ -174,7 +200,8 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
 
     return {"simulate-events": commands.simulate_events, "estimate": commands.estimate, "demo": commands.demo,
             "study": commands.study_feedback, "sitl": commands.sitl, "mission": _mission_command,
-            "events": _events_command, "record": commands.record}
+            "events": _events_command, "record": commands.record, "fly": commands.fly, "sim": commands.sim,
+            "ctl": commands.ctl, "report": commands.report}
 
 
 def _events_command(args: argparse.Namespace) -> int:
@@ -191,8 +218,18 @@ def _mission_command(args: argparse.Namespace) -> int:
             "download": commands.mission_download}[args.mission](args)
 
 
+def _single_threaded_blas() -> None:
+    """One BLAS thread per process, unless the user says otherwise. Our matrices are small (3x3 rotations of
+    90k rays, 13-state QPs): BLAS threads only spin-wait, and on a 2-core machine that took a third of the
+    cores from the estimator and the solver (the simulated camera used 1.4 cores, 0.4 with one thread).
+    Set before numpy loads; the spawned worker processes inherit it."""
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one subcommand; errors print one line to stderr and give a non-zero exit code."""
+    _single_threaded_blas()
     args = _build_parser().parse_args(argv)
     from cableflight.logs import configure_logging
 

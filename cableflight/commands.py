@@ -30,6 +30,8 @@ from cableflight.events.types import Recording
 from cableflight.logs import get_logger
 from cableflight.tables import read_table, write_table
 
+EXIT_MISSION_FAILED = 3  # the simulated mission did not complete (the report says why)
+
 __all__ = [
     "EstimateRun",
     "demo",
@@ -425,4 +427,65 @@ def events_view(args: argparse.Namespace) -> int:
     stages = window_stages(recording.events, t_end, config)
     plot_window(stages, args.out, f"{args.file.name}: {config.estimator.window_ms:g} ms ending at {args.at:g} s")
     print(f"{args.out}: " + ", ".join(f"{name} {len(pts):,}" for name, pts in stages.items()))
+    return 0
+
+
+def fly(args: argparse.Namespace) -> int:
+    """cableflight fly: the daemon, until SIGTERM/SIGINT (a clean stop) or a fatal error."""
+    import asyncio
+    import signal
+
+    from cableflight.app import Daemon
+    from cableflight.mission.files import read_mission
+
+    config = load_config(args.config)
+    mission_file = args.mission or config.daemon.mission_file
+    mission = read_mission(mission_file) if mission_file else None
+
+    async def main() -> None:
+        daemon = Daemon(config, mission, connect=args.connect, auto_start=args.auto_start)
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, daemon.stop)
+        await daemon.run()
+
+    asyncio.run(main())
+    return 0
+
+
+def sim(args: argparse.Namespace) -> int:
+    """cableflight sim: simulated vehicle + simulated camera + the real daemon; prints the report's summary."""
+    from cableflight.mission.files import read_mission
+    from cableflight.sim.dry_run import DryRun, dry_run_config, square_mission
+
+    config = load_config(args.config) if args.config else dry_run_config()
+    mission = read_mission(args.mission) if args.mission else square_mission()
+    sitl_args = ("--wind", str(args.wind), "--gust", str(args.gust))
+    summary = DryRun(config, mission, args.out, args.timeout, sitl_args).run()
+    print(json.dumps({k: v for k, v in summary.items() if k != "transitions"}, indent=2))
+    print(f"report: {args.out / 'report'} (plots and summary.json); flight log: {args.out / 'logs'}")
+    return 0 if summary["mission_completed"] else EXIT_MISSION_FAILED
+
+
+def ctl(args: argparse.Namespace) -> int:
+    """cableflight ctl start|stop|resume|status: one operator command to the running daemon."""
+    import asyncio
+
+    from cableflight.runtime.operator import send_command
+
+    if args.socket is not None:
+        path = args.socket
+    else:
+        path = Path((load_config(args.config) if args.config else Config()).daemon.operator_socket)
+    reply = asyncio.run(send_command(path, args.command))
+    print(json.dumps(reply))
+    return 0 if reply.get("ok") else 1
+
+
+def report(args: argparse.Namespace) -> int:
+    """cableflight report LOG --out DIR."""
+    from cableflight.report import write_report
+
+    summary = write_report(args.log, args.out)
+    print(json.dumps({k: v for k, v in summary.items() if k != "transitions"}, indent=2))
     return 0

@@ -283,6 +283,37 @@ class DavisConfig(_Section):
         return self
 
 
+class DaemonConfig(_Section):
+    """The flight-companion daemon (`cableflight fly`); each default's reason is in config.toml."""
+
+    source: Literal["davis", "replay", "sim"] = "davis"
+    replay_file: str | None = None
+    replay_speed: float = Field(default=1.0, gt=0.0, le=100.0)
+    mission_file: str | None = None
+    state_dir: str = "/var/lib/cableflight"
+    operator_socket: str = "/run/cableflight/operator.sock"
+    tension_N: float | None = Field(default=None, gt=0.0)
+    min_control_hz: float = Field(default=50.0, gt=0.0, le=1000.0)
+    nmpc_deadline_ms: float = Field(default=8.0, gt=0.0)
+    health_hz: float = Field(default=20.0, gt=0.0, le=200.0)
+    estimator_ready_s: float = Field(default=1.0, ge=0.0)
+    quality_window: int = Field(default=20, ge=1)
+    waypoint_reached_m: float = Field(default=0.3, gt=0.0)
+    waypoint_settled_m_s: float = Field(default=0.3, gt=0.0)
+    max_guid_timeout_s: float = Field(default=3.0, gt=0.0)
+    record_events: bool = False
+    record_max_mb: int = Field(default=512, ge=1)
+    log_max_mb: int = Field(default=64, ge=1)
+    sim_render_step_ms: float = Field(default=5.0, gt=0.0, le=50.0)
+    sim_seed: int = Field(default=0, ge=0)
+
+    @model_validator(mode="after")
+    def _replay_has_a_file(self) -> Self:
+        if self.source == "replay" and not self.replay_file:
+            raise ValueError("source 'replay' needs replay_file")
+        return self
+
+
 class Config(_Section):
     """The whole configuration file."""
 
@@ -295,6 +326,7 @@ class Config(_Section):
     mavlink: MavlinkConfig = MavlinkConfig()
     failsafe: FailsafeConfig = FailsafeConfig()
     davis: DavisConfig = DavisConfig()
+    daemon: DaemonConfig = DaemonConfig()
 
 
 def _where(loc: tuple[int | str, ...]) -> str:

@@ -71,6 +71,12 @@ class FlightLog:
             os.fsync(self._file.fileno())
             self._last_sync = self._last_flush
 
+    def fileno(self) -> int:
+        """The current file's descriptor (for an fsync in a thread)."""
+        if self._file is None:
+            raise ValueError(f"flight log {self.path} is closed")
+        return self._file.fileno()
+
     def _close_file(self) -> None:
         if self._file is None:
             return
@@ -109,12 +115,13 @@ class LogContents:
     files: list[Path]
 
 
-def read_flight_log(directory: Path) -> LogContents:
-    """Every record of every file in the directory, in order; cut or corrupt lines are skipped and counted."""
-    files = sorted(directory.glob("flight-*.jsonl"))
+def read_flight_log(path: Path) -> LogContents:
+    """Every record of every file in a directory (or of one file), in order; cut or corrupt lines are skipped
+    and counted."""
+    files = sorted(path.glob("flight-*.jsonl")) if path.is_dir() else [path]
     records, skipped = [], 0
-    for path in files:
-        for line in _lines(path):
+    for file in files:
+        for line in _lines(file):
             try:
                 records.append(json.loads(line))
             except json.JSONDecodeError:

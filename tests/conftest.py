@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
 
-import pytest
+# As `cableflight` itself does (cli._single_threaded_blas): BLAS threads only spin on our small matrices.
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
-from cableflight.sim.scenes import SimulatedScene, make_scene, simulate
+from collections.abc import Iterator  # noqa: E402
+
+import pytest  # noqa: E402
+
+from cableflight.sim.scenes import SimulatedScene, make_scene, simulate  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -33,6 +33,7 @@ class ControlOutput:
     solve_time_s: float
     failures_in_row: int
     status: str
+    predicted_states: FloatArray | None = None  # the NMPC's trajectory over the horizon (None: fallback)
 
 
 class ControlLoop:
@@ -53,15 +54,29 @@ class ControlLoop:
         if result.ok and not late and bool(np.all(np.isfinite(result.u))):
             self.failures_in_row = 0
             self._last, self._last_t = result, now_s
-            return ControlOutput(result.u, "nmpc", cable_state, result.solve_time_s, 0, result.status)
+            return ControlOutput(result.u, "nmpc", cable_state, result.solve_time_s, 0, result.status, result.states)
         self.failures_in_row += 1
-        self.nmpc.reset()  # a stale warm start would only mislead the next solve
+        if not (result.ok and bool(np.all(np.isfinite(result.u)))):
+            self.nmpc.reset()  # a failed solve's iterate would only mislead the next one; a late one is fine
         self._last, self._last_t = None, now_s
         hover = float(hover_input(self.nmpc.ocp.spec.params, tension_N)[3])
         safe_x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
         u = hold_position(safe_x, target_m, yaw_rad, self.fallback, hover)
         status = f"late ({1000 * result.solve_time_s:.1f} ms)" if result.ok and late else result.status
         return ControlOutput(u, "fallback", cable_state, result.solve_time_s, self.failures_in_row, status)
+
+    def warm_up(self, vehicle: FloatArray, target_m: FloatArray, yaw_rad: float, tension_N: float,
+                iterations: int = 5) -> float:
+        """Solve from a cold start a few times, answers unused, so the first streamed solve is warm (a cold
+        RTI on a 5 m step takes several active-set passes). Returns the last solve's time."""
+        self.nmpc.reset()
+        x = np.concatenate([vehicle, np.zeros(4)])
+        solve_s = 0.0
+        for _ in range(iterations):
+            result = self.nmpc.solve(x, hover_state(target_m, yaw_rad), tension_N, 0.0)
+            solve_s = result.solve_time_s
+        self._last, self._last_t, self.failures_in_row = None, None, 0
+        return solve_s
 
     def _cable_for(self, mode: Action, cable: FloatArray | None, elapsed_s: float) -> FloatArray:
         if mode is Action.CONTROL_NO_SWING:

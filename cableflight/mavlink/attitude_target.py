@@ -14,6 +14,7 @@ import asyncio
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,8 @@ class AttitudeTarget:
     pitch_rad: float
     yaw_rad: float
     climb_m_s: float
+    # When the newest event behind this target reached the host (monotonic s): for end-to-end latency.
+    source_event_s: float = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +67,8 @@ class AttitudeTargetSender:
         self.latencies_s: deque[float] = deque(maxlen=10_000)
         self.intervals_s: deque[float] = deque(maxlen=10_000)
         self.sent = 0
+        self.end_to_end_s: deque[float] = deque(maxlen=10_000)  # newest event's arrival -> on the wire
+        self.on_sent: Callable[[AttitudeTarget, float], None] | None = None  # (target, sent monotonic s)
 
     def message(self, target: AttitudeTarget, time_boot_ms: int = 0) -> object:
         """The MAVLink message for a target (the one place the target crosses to NED/FRD)."""
@@ -101,3 +106,7 @@ class AttitudeTargetSender:
                 self.intervals_s.append(now - self._last_sent_s)
             self._last_sent_s = now
             self.sent += 1
+            if math.isfinite(target.source_event_s):
+                self.end_to_end_s.append(now - target.source_event_s)
+            if self.on_sent is not None:
+                self.on_sent(target, now)

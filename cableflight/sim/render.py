@@ -43,6 +43,8 @@ class GroundTexture:
         # logarithmic pixels see as smooth large-scale gradients.
         self.reflectance = mean * np.exp(log_contrast * field)
         self._flat = self.reflectance.ravel()
+        self.uniform = log_contrast == 0.0  # a plain surface: nothing to sample
+        self.mean = mean
         self.texel_m = texel_m
         self.size_px = size_px
 
@@ -108,6 +110,9 @@ class SceneRenderer:
         c = pose.centre_W
         down = d[:, 2] < -1e-6
         lam = np.where(down, (self.ground_z_m - c[2]) / np.where(down, d[:, 2], -1.0), 0.0)
+        if self.ground.uniform:
+            img = np.where(down, self.ground.mean, 1.0)
+            return img.reshape(self.camera.height, self.camera.width)
         gx, gy = c[0] + lam * d[:, 0], c[1] + lam * d[:, 1]
         img = np.where(down, self.ground.sample(gx, gy), 1.0)
         return img.reshape(self.camera.height, self.camera.width)

@@ -1,0 +1,193 @@
+"""Where the daemon's events come from (the DAVIS, a replay, the simulated camera) and where they go.
+
+`EventIntake` is the one door: every batch goes into the estimator's ring (which drops the oldest under a
+burst and counts it), into the recorder when one is on, and leaves its arrival time, so an estimate can be
+traced back to when its newest event reached the host. A source calls `intake` from one thread only
+(the DAVIS reader thread, or the event loop), as the ring has one writer.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from cableflight.errors import ConfigError
+from cableflight.events.types import EventArray
+from cableflight.logs import get_logger
+
+if TYPE_CHECKING:
+    from cableflight.config import Config
+    from cableflight.estimation.worker import EstimatorWorker
+    from cableflight.events.recorder import Recorder
+    from cableflight.sim.camera_process import SimCameraProcess
+
+__all__ = ["DavisFeed", "EventIntake", "EventSource", "ReplayFeed", "SimCameraFeed", "make_source"]
+
+log = get_logger("cableflight.sources")
+ARRIVALS_KEPT = 4096  # batches: seconds of DAVIS transfers, far more than an estimate's age
+SIM_POLL_S = 0.001
+STALE_EVENTS_S = 0.5  # no event for this long: the camera is not streaming
+
+
+class EventIntake:
+    def __init__(self, worker: EstimatorWorker, recorder: Recorder | None = None) -> None:
+        self.worker, self.recorder = worker, recorder
+        self._arrivals: deque[tuple[int, float]] = deque(maxlen=ARRIVALS_KEPT)  # (newest t_us, host s)
+        self._lock = threading.Lock()
+        self.events = 0
+        self.dropped = 0
+        self.last_arrival_s = -math.inf
+
+    def __call__(self, events: EventArray) -> None:
+        if len(events) == 0:
+            return
+        now = time.monotonic()
+        self.dropped += self.worker.write_events(events)
+        with self._lock:
+            self._arrivals.append((int(events["t"][-1]), now))
+        self.events += len(events)
+        self.last_arrival_s = now
+        if self.recorder is not None:
+            self.recorder.events(events)
+
+    def arrival_s(self, t_us: int) -> float:
+        """When the batch holding the event at t_us reached the host (nan if it is no longer known)."""
+        with self._lock:
+            if not self._arrivals:
+                return math.nan
+            ts = np.fromiter((a[0] for a in self._arrivals), dtype=np.int64, count=len(self._arrivals))
+            i = int(np.searchsorted(ts, t_us, side="left"))
+            return self._arrivals[i][1] if i < len(self._arrivals) else math.nan
+
+    def event_age_s(self, now_s: float | None = None) -> float:
+        return (time.monotonic() if now_s is None else now_s) - self.last_arrival_s
+
+
+class EventSource(Protocol):
+    name: str
+
+    async def run(self) -> None: ...
+
+    def healthy(self) -> bool: ...
+
+    def describe(self) -> dict[str, object]: ...
+
+
+class DavisFeed:
+    """The DAVIS 346 over USB; DavisSource reconnects with capped backoff after an unplug."""
+
+    name = "davis"
+
+    def __init__(self, config: Config, intake: EventIntake) -> None:
+        from cableflight.events.davis import camera_from_config, find_davis
+        from cableflight.events.davis_source import DavisSource
+
+        davis = config.davis
+        self.source = DavisSource(lambda: camera_from_config(find_davis(davis.serial), davis), intake)
+        self.intake = intake
+
+    async def run(self) -> None:
+        await self.source.run()
+
+    def healthy(self) -> bool:
+        from cableflight.events.davis_source import SourceState
+
+        return self.source.state is SourceState.STREAMING and self.intake.event_age_s() < STALE_EVENTS_S
+
+    def camera_us(self, host_s: float) -> int | None:
+        """The camera's clock at a host time, once the clock mapping has been learnt."""
+        clock = self.source.clock
+        if not clock.ready:
+            return None
+        # to_host is affine in camera time: invert it from two points.
+        a, b = 0, 10_000_000
+        ha, hb = float(clock.to_host(a)), float(clock.to_host(b))
+        return round(a + (host_s - ha) * (b - a) / (hb - ha))
+
+    def describe(self) -> dict[str, object]:
+        s = self.source
+        return {"state": s.state.value, "reconnects": s.reconnects, "error": s.last_error}
+
+
+class ReplayFeed:
+    """A recording played as if live (real-time pacing, speed factor)."""
+
+    name = "replay"
+
+    def __init__(self, path: Path, intake: EventIntake, speed: float) -> None:
+        from cableflight.events.formats import read_events
+        from cableflight.events.replay import ReplaySource
+
+        self.source = ReplaySource(read_events(path).events, intake, speed=speed)
+        self.intake = intake
+
+    async def run(self) -> None:
+        await self.source.run()
+        log.info("replay_finished", events=self.source.delivered)
+        await asyncio.Event().wait()  # the file is over; the daemon is not: the failsafes see no events
+
+    def healthy(self) -> bool:
+        return not self.source.done.is_set() and self.intake.event_age_s() < STALE_EVENTS_S
+
+    def describe(self) -> dict[str, object]:
+        return {"delivered": self.source.delivered, "lag_s": round(self.source.lag_s, 3)}
+
+
+class SimCameraFeed:
+    """The simulated camera process: rendered from the poses the daemon sends it; restarted if it dies."""
+
+    name = "sim"
+
+    def __init__(self, camera: SimCameraProcess, intake: EventIntake) -> None:
+        self.camera, self.intake = camera, intake
+        self.restarts = 0
+
+    async def run(self) -> None:
+        from cableflight.runtime.supervise import RestartPolicy
+
+        policy = RestartPolicy(first_delay_s=0.5, max_delay_s=5.0)
+        try:
+            while True:
+                started = time.monotonic()
+                self.camera.start()
+                while self.camera.alive:
+                    events = self.camera.read()
+                    if len(events):
+                        self.intake(events)
+                    await asyncio.sleep(SIM_POLL_S)
+                delay = policy.after_run(time.monotonic() - started)
+                log.warning("sim_camera_died", restart_in_s=delay)
+                if delay is None:
+                    return
+                await asyncio.sleep(delay)
+                self.restarts += 1
+        finally:
+            await asyncio.to_thread(self.camera.stop)
+
+    def healthy(self) -> bool:
+        return self.camera.alive and self.intake.event_age_s() < STALE_EVENTS_S
+
+    def describe(self) -> dict[str, object]:
+        c = self.camera
+        return {"alive": c.alive, "frames": c.frames, "skips": c.skips, "poses_dropped": c.poses_dropped,
+                "restarts": self.restarts}
+
+
+def make_source(config: Config, intake: EventIntake, camera: SimCameraProcess | None) -> EventSource:
+    d = config.daemon
+    if d.source == "davis":
+        return DavisFeed(config, intake)
+    if d.source == "replay":
+        if d.replay_file is None:
+            raise ConfigError("[daemon] replay_file: needed with source 'replay'")
+        return ReplayFeed(Path(d.replay_file), intake, d.replay_speed)
+    if camera is None:
+        raise ValueError("source 'sim' needs the simulated camera")
+    return SimCameraFeed(camera, intake)

@@ -1,0 +1,144 @@
+"""`cableflight sim`: the whole system on one machine, through the real daemon.
+
+The simulated ArduCopter runs as its own process (`cableflight sitl`, on a free loopback port, at the
+mission's home), the daemon connects to it over MAVLink as it would to ArduPilot SITL, renders the camera
+from the vehicle's published cable state, auto-starts, flies the mission and lands. Then the flight log is
+turned into the report. Nothing here steers the flight: it only starts the parts and waits.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cableflight.app import Daemon
+from cableflight.config import Config
+from cableflight.errors import CableflightError
+from cableflight.logs import get_logger
+from cableflight.mission.files import write_plan
+from cableflight.mission.geodesy import geodetic_from_enu
+from cableflight.mission.plan import (
+    FRAME_GLOBAL_RELATIVE_ALT,
+    NAV_LAND,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    Mission,
+    MissionItem,
+)
+from cableflight.mission.states import FlightState
+from cableflight.report import write_report
+from cableflight.sim.recording import config_toml
+from cableflight.sim.scenes import make_scene
+
+__all__ = ["DryRun", "dry_run_config", "square_mission"]
+
+log = get_logger("cableflight.sim")
+DEFAULT_HOME = (37.9755, 23.783, 150.0)  # NTUA's Zografou campus, where the paper flew
+SITL_START_TIMEOUT_S = 30.0
+# Unattended, a HOLD or FAILSAFE is the end too: only an operator brings the flight back from them.
+END_STATES = frozenset({FlightState.DONE, FlightState.FAILSAFE, FlightState.HOLD})
+
+
+def square_mission(home: tuple[float, float, float] = DEFAULT_HOME, side_m: float = 5.0,
+                   height_m: float = 5.0) -> Mission:
+    """Take off, fly a square of `side_m` at `height_m`, come back and land: the embedded default mission."""
+    corners = [(0.0, 0.0), (side_m, 0.0), (side_m, side_m), (0.0, side_m), (0.0, 0.0)]
+    items = [MissionItem(1, FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, z=height_m)]
+    for east, north in corners[1:]:
+        lat, lon, _ = geodetic_from_enu(np.array([east, north, 0.0]), home)
+        items.append(MissionItem(len(items) + 1, FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, x=float(lat), y=float(lon),
+                                 z=height_m))
+    items.append(MissionItem(len(items) + 1, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND))
+    return Mission(home, tuple(items))
+
+
+def dry_run_config() -> Config:
+    """The built-in configuration of a dry run: the camera, cable and estimator of the indoor scene, whose
+    accuracy the estimator's benchmark measures (a 1.7 m cable with a 4 cm load), on the default vehicle."""
+    scene = make_scene("indoor", 1).config
+    # A still cable gives no events: past 60 ms without a detection the Bezier's extrapolation runs away
+    # (it is fitted, not a model), so the estimate lapses and the NMPC flies on its own prediction.
+    estimator = scene.estimator.model_copy(update={"max_measurement_age_ms": 60.0})
+    # 10 deg of tilt at most: a 1.7 m cable then follows 5 m legs swinging well inside the 30 deg limit.
+    nmpc = Config().nmpc.model_copy(update={"max_tilt_rad": 0.17})
+    # Here the simulated vehicle and camera share the cores with the daemon: a 1 ms solve is sometimes
+    # descheduled for 10-20 ms. A 40 ms old answer still beats the fallback's (the horizon is 2 s).
+    daemon = Config().daemon.model_copy(update={"nmpc_deadline_ms": 40.0})
+    return Config(camera=scene.camera, mount=scene.mount, cable=scene.cable, estimator=estimator, nmpc=nmpc,
+                  daemon=daemon)
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class DryRun:
+    """Start the simulated vehicle, run the daemon on it until the flight ends, write the report."""
+
+    def __init__(self, config: Config, mission: Mission, out: Path, timeout_s: float = 300.0,
+                 sitl_args: tuple[str, ...] = ()) -> None:
+        daemon_cfg = config.daemon.model_copy(update={"source": "sim", "state_dir": str(out)})
+        self.config = config.model_copy(update={"daemon": daemon_cfg})
+        self.mission, self.out, self.timeout_s, self.sitl_args = mission, out, timeout_s, sitl_args
+        self.port = _free_port()
+        self.daemon: Daemon | None = None
+
+    def run(self) -> dict[str, Any]:
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "config.toml").write_text(config_toml(self.config), encoding="utf-8")
+        write_plan(self.mission, self.out / "mission.plan")
+        sitl = self._start_sitl()
+        try:
+            final = asyncio.run(self._fly())
+        finally:
+            sitl.terminate()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                sitl.wait(5.0)
+            if sitl.poll() is None:
+                sitl.kill()
+        summary = write_report(self.out / "logs", self.out / "report")
+        summary["final_state"] = final.value
+        return summary
+
+    def _start_sitl(self) -> subprocess.Popen[bytes]:
+        home = ",".join(f"{v:.7f}" for v in self.mission.home)
+        cmd = [sys.executable, "-m", "cableflight", "--log-level", "warning", "sitl", "--port", str(self.port),
+               "--home", home, "--config", str(self.out / "config.toml"), *self.sitl_args]
+        log_file = (self.out / "sitl.log").open("wb")
+        proc = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + SITL_START_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if proc.poll() is not None:
+                raise CableflightError(f"the simulated vehicle exited at start (see {self.out / 'sitl.log'})")
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", self.port), timeout=0.2):
+                return proc
+            time.sleep(0.1)
+        proc.kill()
+        raise CableflightError(f"the simulated vehicle did not listen on port {self.port} "
+                               f"in {SITL_START_TIMEOUT_S:g} s")
+
+    async def _fly(self) -> FlightState:
+        daemon = Daemon(self.config, self.mission, connect=f"tcp:127.0.0.1:{self.port}", auto_start=True,
+                        state_dir=self.out, operator_socket=self.out / "operator.sock")
+        self.daemon = daemon
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(daemon.run(), name="daemon")
+            try:
+                async with asyncio.timeout(self.timeout_s):
+                    while daemon.state not in END_STATES:
+                        await asyncio.sleep(0.1)
+            except TimeoutError:
+                log.error("sim_timeout", state=daemon.state.value, timeout_s=self.timeout_s)
+            finally:
+                daemon.stop()
+        return daemon.state
