@@ -187,8 +187,9 @@ class NmpcConfig(_Section):
     weight_cable_rate: float = Field(default=20.0, ge=0.0)
     weight_input: tuple[float, float, float, float] = (80.0, 80.0, 50.0, 10.0)
     # Input boxes: |roll_d|, |pitch_d| (ArduCopter's ANGLE_MAX is 30 deg by default; stay inside it), yaw
-    # target within +-pi of the reference, climb rate within what WPNAV_SPEED_UP/DN allow.
+    # target within max_yaw_offset_rad of the reference, climb rate within what WPNAV_SPEED_UP/DN allow.
     max_tilt_rad: float = Field(default=0.35, gt=0.0, lt=1.2)
+    max_yaw_offset_rad: float = Field(default=0.35, gt=0.0, le=3.1416)
     max_climb_m_s: float = Field(default=1.0, gt=0.0)
     max_descent_m_s: float = Field(default=1.0, gt=0.0)
     # Optional hard bound on |phi_L| and |theta_L| over the horizon (rti-hpipm and ipopt only).

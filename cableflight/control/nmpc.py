@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from cableflight.control.boxqp import solve_box_qp
 from cableflight.control.compiled import CompileError, compiled, default_cache_dir
-from cableflight.control.model import NU, NX
+from cableflight.control.model import IU_YAW, NU, NX
 from cableflight.control.ocp import Ocp, OcpSpec
 
 __all__ = ["BACKENDS", "CondensedRti", "HpipmRti", "IpoptNmpc", "Nmpc", "NmpcResult", "make_nmpc"]
@@ -204,7 +204,9 @@ class CondensedRti:
         response[:, :, 0] += X - refs
         H, g = self._dense_qp(response, U - u_ref)
         du = U.ravel()
-        qp = solve_box_qp(H, g, self._u_min - du, self._u_max - du)
+        u_min, u_max = self._u_min, self._u_max
+        u_min[IU_YAW::NU], u_max[IU_YAW::NU] = self.ocp.yaw_input_band(refs, tension_N)
+        qp = solve_box_qp(H, g, u_min - du, u_max - du)
         if not qp.ok:
             return None
         return refs + response[:, :, 0] + response[:, :, 1:] @ qp.x, U + qp.x.reshape(N, NU)
@@ -348,9 +350,10 @@ class HpipmRti:
         refs = self.ocp.references(x_ref)
         w = self._warm.guess(x_init, refs, tension_N, elapsed_s)
         p = self.ocp.parameters(x_init, refs, tension_N)
+        lb, ub = self.ocp.bounds_around(refs, tension_N)
         ok, status = True, "ok"
         for _ in range(self.options.sqp_iterations):
-            g, a, gap, lbx, ubx = self._prepare(w, p, self.ocp.w_lb, self.ocp.w_ub)
+            g, a, gap, lbx, ubx = self._prepare(w, p, lb, ub)
             sol = self._qp(h=self._h, g=g, a=a, lba=gap, uba=gap, lbx=lbx, ubx=ubx)
             stats = self._qp.stats()
             if not stats.get("success", False):
@@ -390,7 +393,7 @@ class IpoptNmpc:
         if (rejected := _rejected(self.ocp, x_init, started)) is not None:
             return rejected
         refs = self.ocp.references(x_ref)
-        lb, ub = self.ocp.bounds_for(x_init)
+        lb, ub = self.ocp.bounds_for(x_init, refs, tension_N)
         args: dict[str, Any] = {"x0": self._warm.guess(x_init, refs, tension_N, elapsed_s), "lbx": lb, "ubx": ub,
                                    "p": self.ocp.parameters(x_init, refs, tension_N), "lbg": 0.0, "ubg": 0.0}
         solver = self._cold

@@ -46,6 +46,10 @@ class OcpSpec:
     # The terminal weight is the hover Riccati solution (at this tension) times terminal_scale.
     nominal_tension_N: float = 4.9
     terminal_scale: float = 1.0
+    # The yaw target stays this close to each stage's reference heading. Roll and pitch are boxed apart, so
+    # yawing turns the box's corner towards the goal for up to sqrt(2) more tilt: the linearised QP sees only
+    # that gain and would yaw by radians on a long leg, its next linearisation undoing it (chatter).
+    max_yaw_offset_rad: float = float(np.pi)
 
     @property
     def horizon_s(self) -> float:
@@ -61,12 +65,11 @@ def spec_from_config(config: Config) -> OcpSpec:
                          thrust_compensates_load=v.hover_learns_load)
     weights = (*n.weight_position, *n.weight_velocity, *n.weight_attitude, n.weight_cable_angle,
                n.weight_cable_angle, n.weight_cable_rate, n.weight_cable_rate)
-    # The yaw target may sit up to pi either side of the current heading's reference.
     return OcpSpec(params=params, intervals=n.intervals, dt_s=n.dt_s, rk4_substeps=n.rk4_substeps,
                    state_weights=weights, input_weights=n.weight_input,
                    input_min=(-n.max_tilt_rad, -n.max_tilt_rad, -2 * np.pi, -n.max_descent_m_s),
                    input_max=(n.max_tilt_rad, n.max_tilt_rad, 2 * np.pi, n.max_climb_m_s),
-                   max_cable_angle_rad=n.max_cable_angle_rad,
+                   max_cable_angle_rad=n.max_cable_angle_rad, max_yaw_offset_rad=n.max_yaw_offset_rad,
                    nominal_tension_N=c.load_mass_kg * params.gravity_m_s2)
 
 
@@ -118,11 +121,25 @@ class Ocp:
             lb[cable], ub[cable] = -self.spec.max_cable_angle_rad, self.spec.max_cable_angle_rad
         return lb, ub
 
-    def bounds_for(self, x_init: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Variable bounds with x_0 pinned to the measured state."""
+    def bounds_around(self, refs: FloatArray, tension_N: float) -> tuple[FloatArray, FloatArray]:
+        """Variable bounds with each stage's yaw input inside max_yaw_offset_rad of its reference."""
         lb, ub = self.w_lb.copy(), self.w_ub.copy()
+        lo, hi = self.yaw_input_band(refs, tension_N)
+        lb[self.u_index[:, IU_YAW]], ub[self.u_index[:, IU_YAW]] = lo, hi
+        return lb, ub
+
+    def bounds_for(self, x_init: FloatArray, refs: FloatArray, tension_N: float) -> tuple[FloatArray, FloatArray]:
+        """bounds_around(refs) with x_0 pinned to the measured state."""
+        lb, ub = self.bounds_around(refs, tension_N)
         lb[self.x_index[0]] = ub[self.x_index[0]] = x_init
         return lb, ub
+
+    def yaw_input_band(self, refs: FloatArray, tension_N: float) -> tuple[FloatArray, FloatArray]:
+        """(low, high) of the yaw input at each stage, shape (N,) each."""
+        centre = self.input_reference(refs, tension_N)[:, IU_YAW]
+        offset = self.spec.max_yaw_offset_rad / self.spec.params.gain_yaw
+        return (np.maximum(centre - offset, self.spec.input_min[IU_YAW]),
+                np.minimum(centre + offset, self.spec.input_max[IU_YAW]))
 
     def references(self, x_ref: npt.ArrayLike) -> FloatArray:
         """A reference state, or one per stage, as an (N+1, 13) array."""
