@@ -42,6 +42,7 @@ from cableflight.mavlink.autopilot import Autopilot
 from cableflight.mavlink.commands import CommandError
 from cableflight.mission.failsafe import Health, Tier, Verdict, evaluate, limits_from_config
 from cableflight.mission.geodesy import enu_from_geodetic
+from cableflight.mission.legs import lead_point
 from cableflight.mission.plan import Mission
 from cableflight.mission.preflight import PreflightSnapshot, check
 from cableflight.mission.states import (
@@ -145,7 +146,8 @@ class Daemon:
         self.preflight_reason = "not run"
         self.preflight_passed = False
         self.params: dict[str, float] = {}
-        self.target_m: FloatArray | None = None
+        self.target_m: FloatArray | None = None  # the waypoint flown to
+        self.leg_start_m: FloatArray | None = None  # where the leg to it began (the NMPC steers along it)
         self.target_yaw = 0.0
         self.waypoint = 0
         self.predicted_load_in_fence = True
@@ -356,7 +358,9 @@ class Daemon:
             e = view.latest.estimate
             cable = np.array([e.phi_L, e.theta_L, e.phi_L_dot, e.theta_L_dot])
             newest_event_s = self.intake.arrival_s(view.latest.newest_event_t_us)
-        mode, target, yaw = self.control_mode, self.target_m.copy(), self.target_yaw
+        mode, yaw = self.control_mode, self.target_yaw
+        start = self.leg_start_m if self.leg_start_m is not None else x[:3]
+        target = lead_point(start, self.target_m, x[:3], self.config.daemon.max_lead_m)
         if self._warm_up_pending:
             self._warm_up_pending = False
             solve_s = await asyncio.to_thread(self.control.warm_up, x, target, yaw, self.tension_N)
@@ -366,13 +370,15 @@ class Daemon:
             return  # the state changed during the solve: this answer goes nowhere
         roll, pitch, yaw_target, climb = (float(v) for v in out.u)
         self.ap.stream(AttitudeTarget(roll, pitch, yaw_target, climb, source_event_s=newest_event_s))
-        self._after_step(x, out, mode)
+        self._after_step(x, out, mode, target)
 
-    def _after_step(self, x: FloatArray, out: ControlOutput, mode: Action) -> None:
+    def _after_step(self, x: FloatArray, out: ControlOutput, mode: Action, steer: FloatArray) -> None:
         self.flightlog.write("command", u=out.u, source=out.source, status=out.status, mode=mode.value,
                              solve_ms=1000 * out.solve_time_s, cable_used=out.cable_used,
-                             failures=out.failures_in_row, target=self.target_m)
+                             failures=out.failures_in_row, target=self.target_m, steer=steer)
         self.predicted_load_in_fence = self._load_in_fence(out.predicted_states)
+        if out.failures_in_row >= self.limits.max_nmpc_failures or not self.predicted_load_in_fence:
+            self._check_health(time.monotonic())  # act on this step, not at the next health tick
         self._advance_waypoint(x)
 
     def _load_in_fence(self, states: FloatArray | None) -> bool:
@@ -409,6 +415,8 @@ class Daemon:
             self.target_m = tm.position_m.copy() if np.all(np.isfinite(tm.position_m)) else None
         else:
             self.target_m = refs[min(self.waypoint, len(refs) - 1)].copy()
+        # A leg (re)started from here: after a hold or a resume the vehicle may be off the mission's line.
+        self.leg_start_m = tm.position_m.copy() if np.all(np.isfinite(tm.position_m)) else None
         self.target_yaw = float(tm.attitude_rad[2]) if math.isfinite(tm.attitude_rad[2]) else 0.0
 
     def _advance_waypoint(self, x: FloatArray) -> None:
@@ -425,7 +433,7 @@ class Daemon:
             self._apply(MissionComplete())
             return
         self.waypoint += 1
-        self.target_m = refs[self.waypoint].copy()
+        self.leg_start_m, self.target_m = self.target_m, refs[self.waypoint].copy()
 
     # ----------------------------------------------------------------- autopilot commands
     async def _command_loop(self) -> None:
@@ -565,13 +573,16 @@ class Daemon:
             await asyncio.sleep(period)
             now = time.monotonic()
             self._watch_worker(now)
-            health = self._health(now)
-            verdict = evaluate(health, self.limits)
-            self._deliver_verdict(verdict)
+            health = self._check_health(now)
             self.notifier.watchdog()
             if now >= next_log:
                 next_log = now + HEALTH_LOG_PERIOD_S
                 self._log_health(health)
+
+    def _check_health(self, now: float) -> Health:
+        health = self._health(now)
+        self._deliver_verdict(evaluate(health, self.limits))
+        return health
 
     def _health(self, now: float) -> Health:
         view, tm = self.cable, self.ap.telemetry

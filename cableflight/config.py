@@ -296,6 +296,7 @@ class DaemonConfig(_Section):
     tension_N: float | None = Field(default=None, gt=0.0)
     min_control_hz: float = Field(default=50.0, gt=0.0, le=1000.0)
     nmpc_deadline_ms: float = Field(default=8.0, gt=0.0)
+    max_lead_m: float = Field(default=2.0, gt=0.0)
     health_hz: float = Field(default=20.0, gt=0.0, le=200.0)
     estimator_ready_s: float = Field(default=1.0, ge=0.0)
     quality_window: int = Field(default=20, ge=1)

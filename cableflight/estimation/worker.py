@@ -152,7 +152,7 @@ class EstimatorWorker:
             return
         try:
             self._channels.attitude.put_nowait((int(t_us), float(roll), float(pitch), float(yaw)))
-        except queue.Full:
+        except (queue.Full, ValueError):  # full, or closed by a stop in progress
             self.attitude_dropped += 1
 
     def estimates(self, max_items: int = 1000) -> list[TimedEstimate]:

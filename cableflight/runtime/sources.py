@@ -148,6 +148,12 @@ class SimCameraFeed:
     def __init__(self, camera: SimCameraProcess, intake: EventIntake) -> None:
         self.camera, self.intake = camera, intake
         self.restarts = 0
+        self._unplugged_until = -math.inf
+
+    def unplug(self, for_s: float) -> None:
+        """A fault for dry runs and tests: the camera goes away for `for_s` (its process stops)."""
+        self._unplugged_until = time.monotonic() + for_s
+        self.camera.stop()
 
     async def run(self) -> None:
         from cableflight.runtime.supervise import RestartPolicy
@@ -166,7 +172,7 @@ class SimCameraFeed:
                 log.warning("sim_camera_died", restart_in_s=delay)
                 if delay is None:
                     return
-                await asyncio.sleep(delay)
+                await asyncio.sleep(max(delay, self._unplugged_until - time.monotonic()))
                 self.restarts += 1
         finally:
             await asyncio.to_thread(self.camera.stop)

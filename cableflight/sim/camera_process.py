@@ -168,9 +168,10 @@ class SimCameraProcess:
         if self._process.is_alive():
             self._process.kill()
             self._process.join(timeout_s)
+        poses, self._poses = self._poses, None  # senders see a stopped camera, not a closed queue
         with contextlib.suppress(OSError, ValueError):
-            self._poses.cancel_join_thread()
-            self._poses.close()
+            poses.cancel_join_thread()
+            poses.close()
         self._process = None
         self._last_t = None
 

@@ -71,7 +71,7 @@ def dry_run_config() -> Config:
     nmpc = Config().nmpc.model_copy(update={"max_tilt_rad": 0.17})
     # Here the simulated vehicle and camera share the cores with the daemon: a 1 ms solve is sometimes
     # descheduled for 10-20 ms. A 40 ms old answer still beats the fallback's (the horizon is 2 s).
-    daemon = Config().daemon.model_copy(update={"nmpc_deadline_ms": 40.0})
+    daemon = Config().daemon.model_copy(update={"nmpc_deadline_ms": 40.0, "source": "sim"})
     return Config(camera=scene.camera, mount=scene.mount, cable=scene.cable, estimator=estimator, nmpc=nmpc,
                   daemon=daemon)
 
