@@ -1,0 +1,46 @@
+"""`cableflight sim` end to end on a short mission: the simulated vehicle as its own process, the real daemon,
+its camera and estimator processes, the report. Completed, swing bounded, log complete."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from cableflight.flightlog import read_flight_log
+from cableflight.mission.files import write_plan
+from tests.daemon.conftest import leg_mission
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_the_dry_run_flies_a_short_mission_and_reports_it(tmp_path: Path) -> None:
+    plan = tmp_path / "hop.plan"
+    write_plan(leg_mission(east_m=4.0, height_m=3.0), plan)
+    out = tmp_path / "run"
+    run = subprocess.run([sys.executable, "-m", "cableflight", "--log-level", "warning", "sim", "--mission", str(plan),
+                          "--out", str(out), "--timeout", "150"],
+                         capture_output=True, text=True, timeout=240, cwd=ROOT, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+
+    summary = json.loads((out / "report" / "summary.json").read_text())
+    assert summary["mission_completed"] is True and summary["final_state"] == "done"
+    assert summary["waypoints_reached"] == 1  # the hop east (the take-off point is the launch's)
+    assert summary["max_swing_deg"] < 25.0  # a 4 m hop in gusts; the failsafe would hold at 30
+    assert summary["latency_p99_ms"] < 100.0 and summary["targets_sent"] > 100
+    for plot in ("trajectory", "cable", "commands", "latency", "states"):
+        assert (out / "report" / f"{plot}.png").stat().st_size > 10_000
+
+    log = read_flight_log(out / "logs")
+    assert log.skipped_lines == 0
+    [reached] = [r for r in log.records if r["kind"] == "waypoint"]
+    np.testing.assert_allclose(reached["position"], [4.0, 0.0, 3.0], atol=0.35)
+    moves = [r["to"] for r in log.records if r["kind"] == "transition"]
+    assert moves == ["connected", "ready", "takeoff", "active", "landing", "done"]
+    telemetry = np.array([r["t_s"] for r in log.records if r["kind"] == "telemetry"])
+    assert np.diff(telemetry).max() < 1.0  # no second of the flight missing
+    kinds = {r["kind"] for r in log.records}
+    assert {"estimate", "command", "truth", "sent", "verdict", "preflight"} <= kinds
