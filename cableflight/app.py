@@ -124,7 +124,8 @@ class Daemon:
         self.ap = Autopilot.from_config(mav_cfg, request_cable_truth=d.source == "sim")
         self.ap.sender.on_sent = self._on_sent
         self.ap.link.callbacks.append(self._on_message)
-        self.flightlog = FlightLog(self.state_dir / "logs", max_bytes=d.log_max_mb << 20, sync_interval_s=math.inf)
+        self.flightlog = FlightLog(self.state_dir / "logs", max_bytes=d.log_max_mb << 20, sync_interval_s=math.inf,
+                                   keep_bytes=d.log_keep_mb << 20)
         self.worker = EstimatorWorker(config)
         self.recorder = self._recorder() if d.record_events else None
         self.intake = EventIntake(self.worker, self.recorder)

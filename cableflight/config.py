@@ -306,6 +306,7 @@ class DaemonConfig(_Section):
     record_events: bool = False
     record_max_mb: int = Field(default=512, ge=1)
     log_max_mb: int = Field(default=64, ge=1)
+    log_keep_mb: int = Field(default=2048, ge=1)
     sim_render_step_ms: float = Field(default=5.0, gt=0.0, le=50.0)
     sim_seed: int = Field(default=0, ge=0)
 

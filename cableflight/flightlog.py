@@ -21,12 +21,14 @@ __all__ = ["FlightLog", "LogContents", "read_flight_log"]
 
 
 class FlightLog:
-    """Append records to `directory/flight-<start>-<n>.jsonl`; a new file past `max_bytes`."""
+    """Append records to `directory/flight-<start>-<n>.jsonl`; a new file past `max_bytes`, the oldest files
+    deleted while all of them pass `keep_bytes` (a full disk would stop the next flight's log)."""
 
     def __init__(self, directory: Path, max_bytes: int = 64 << 20, flush_interval_s: float = 0.5,
-                 sync_interval_s: float = 5.0, clock: Any = time.monotonic) -> None:
+                 sync_interval_s: float = 5.0, clock: Any = time.monotonic, keep_bytes: int | None = None) -> None:
         self.directory = directory
         self.max_bytes, self.flush_interval_s, self.sync_interval_s = max_bytes, flush_interval_s, sync_interval_s
+        self.keep_bytes = keep_bytes
         self._clock = clock
         self._stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         self._index = 0
@@ -44,8 +46,22 @@ class FlightLog:
         if self._file is not None:
             self._close_file()
         self._index += 1
-        self._file = self.path.open("a", encoding="utf-8", buffering=1 << 16)
-        self._bytes = self.path.stat().st_size
+        while self.path.exists():  # a restart within the second: never append to a file a kill may have cut
+            self._index += 1
+        self._file = self.path.open("x", encoding="utf-8", buffering=1 << 16)
+        self._bytes = 0
+        self._prune()
+
+    def _prune(self) -> None:
+        if self.keep_bytes is None:
+            return
+        files = sorted(self.directory.glob("flight-*.jsonl"), key=lambda f: f.stat().st_mtime)
+        total = sum(f.stat().st_size for f in files)
+        for old in files:
+            if total <= self.keep_bytes or old == self.path:
+                break
+            total -= old.stat().st_size
+            old.unlink(missing_ok=True)
 
     def write(self, kind: str, **fields: Any) -> None:
         """One record; `t_s` (the log's clock) and `kind` are added. NaN and inf are written as null."""

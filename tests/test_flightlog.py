@@ -49,3 +49,29 @@ def test_rotation_non_finite_values_and_numpy(tmp_path: Path) -> None:
     assert len(contents.files) > 3 and [r["i"] for r in contents.records] == list(range(100))
     assert contents.records[0]["position"] == [1.0, None, 3.0] and contents.records[0]["cable"] is None
     assert all(json.loads(line) for f in contents.files for line in f.read_text().splitlines())
+
+
+def test_a_restart_never_appends_to_the_file_a_kill_cut(tmp_path: Path) -> None:
+    first = FlightLog(tmp_path)
+    first.write("a", n=1)
+    first.flush()
+    with first.path.open("a") as fh:
+        fh.write('{"t_s": 1.0, "kind": "cut mid-li')  # what a kill -9 leaves
+    second = FlightLog(tmp_path)  # same second, same stamp
+    second.write("b", n=2)
+    second.close()
+    assert second.path != first.path
+    log = read_flight_log(tmp_path)
+    assert [r["kind"] for r in log.records] == ["a", "b"] and log.skipped_lines == 1
+
+
+def test_old_logs_are_deleted_past_the_keep_size_but_never_the_current(tmp_path: Path) -> None:
+    for i in range(5):
+        (tmp_path / f"flight-20260101-00000{i}-001.jsonl").write_text("x" * 1000 + "\n")
+        time.sleep(0.01)  # distinct modification times, oldest first
+    log = FlightLog(tmp_path, max_bytes=1500, keep_bytes=3500)  # 5 x 1001 bytes: the two oldest go
+    kept = sorted(p.name for p in tmp_path.glob("flight-*.jsonl"))
+    assert kept == [f"flight-20260101-00000{i}-001.jsonl" for i in (2, 3, 4)] + [log.path.name]
+    tiny = FlightLog(tmp_path / "tiny", max_bytes=100, keep_bytes=1)
+    tiny.write("only", text="y" * 50)
+    assert tiny.path.exists()

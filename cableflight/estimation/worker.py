@@ -25,6 +25,7 @@ from cableflight.estimation.attitude import AttitudeTrack
 from cableflight.estimation.pipeline import CableEstimate, CableEstimator
 from cableflight.events.ring import EventRing, RingHandle
 from cableflight.events.types import EVENT_DTYPE, EventArray
+from cableflight.parent_watch import parent_alive
 
 __all__ = ["EstimatorWorker", "TimedEstimate", "WorkerStats"]
 
@@ -71,8 +72,9 @@ def _run(config: Config, channels: _Channels) -> None:
     track = AttitudeTrack.level()
     pending: EventArray = np.empty(0, dtype=EVENT_DTYPE)
     next_update: int | None = None
+    alive = parent_alive()
     try:
-        while not channels.stop.is_set():
+        while alive() and not channels.stop.is_set():
             channels.counters[_HEARTBEAT_NS] = time.monotonic_ns()
             if _drain_attitude(channels.attitude, samples):
                 t, r, p, y = (np.array(c) for c in zip(*samples, strict=True))

@@ -25,6 +25,7 @@ import numpy as np
 from cableflight.config import Config
 from cableflight.events.ring import EventRing, RingHandle
 from cableflight.events.types import EventArray
+from cableflight.parent_watch import parent_alive
 from cableflight.sim.live_camera import LiveCamera
 from cableflight.sim.render import GroundTexture
 from cableflight.sim.scenes import make_scene
@@ -75,8 +76,9 @@ def _run(config: Config, seed: int, step_us: int, ring_handle: RingHandle, poses
     camera = _camera(config, seed)
     samples: deque[PoseSample] = deque(maxlen=64)
     next_t: int | None = None
+    alive = parent_alive()
     try:
-        while not stop.is_set():
+        while alive() and not stop.is_set():
             counters[_HEARTBEAT_NS] = time.monotonic_ns()
             with contextlib.suppress(queue.Empty):
                 samples.append(poses.get(timeout=0.05))
