@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import os
 import signal
 import subprocess
@@ -142,7 +143,7 @@ def test_kill_9_mid_flight_loses_at_most_a_second_and_the_restart_does_not_strea
         times = [float(r["t_s"]) for r in log.records]
         assert times[-1] >= killed_at - 1.0, f"the log ends {killed_at - times[-1]:.2f} s before the kill"
         telemetry = [float(r["t_s"]) for r in log.records if r["kind"] == "telemetry"]
-        assert max(b - a for a, b in zip(telemetry, telemetry[1:], strict=False)) < 1.0
+        assert max(b - a for a, b in itertools.pairwise(telemetry)) < 1.0
         assert {"command", "estimate", "sent"} <= {r["kind"] for r in log.records}
         # Its helpers noticed: nothing renders or estimates for a dead daemon.
         _wait(lambda: not any(Path(f"/proc/{pid}").exists() for pid in helpers), 5, "the helpers to exit")
