@@ -2,7 +2,8 @@
 
 Events are delivered in batches every `batch_ms` of recording time, each when its time has come on the
 wall clock, so the daemon and the estimator see a file as they would see the camera. Lateness (the
-consumer was slow) is not caught up by skipping: the replay falls behind and says so in `lag_s`.
+consumer was slow) is caught up without skipping: what is due goes in one larger batch, and `lag_s` says
+how late the last one was.
 """
 
 from __future__ import annotations
@@ -32,19 +33,25 @@ class ReplaySource:
         self.done = asyncio.Event()
 
     async def run(self) -> None:
-        t = self._events["t"]
+        # A field of a structured array is a strided view: searchsorted would copy all of it on every call
+        # (4 ms for 23 M events, once per 1 ms batch). One contiguous copy up front.
+        t = np.ascontiguousarray(self._events["t"])
         lo = int(np.searchsorted(t, self.start_us))
         wall0 = time.monotonic()
         edge = self.start_us
         while lo < len(t):
             edge += self.batch_us
-            hi = int(np.searchsorted(t, edge))
             due = wall0 + (edge - self.start_us) / 1e6 / self.speed
             wait = due - time.monotonic()
             if wait > 0:
                 await asyncio.sleep(wait)
             else:
+                # Behind: everything whose time has come goes in one batch (1 ms batches cost more than 1 ms
+                # each when the loop is busy, and the lag would only grow), and the loop still gets its turn.
                 self.lag_s = -wait
+                edge = max(edge, self.start_us + int((time.monotonic() - wall0) * self.speed * 1e6))
+                await asyncio.sleep(0)
+            hi = int(np.searchsorted(t, edge))
             if hi > lo:
                 self._on_events(self._events[lo:hi])
                 self.delivered += hi - lo
