@@ -33,7 +33,11 @@ ATTITUDE_QUEUE = 512
 RESULT_QUEUE = 512
 ATTITUDE_HISTORY = 2000  # samples kept: 20 s at 100 Hz, far more than the Bezier's 0.5 s look-back
 IDLE_SLEEP_S = 0.0005
-_UPDATES, _RESULTS_DROPPED, _HEARTBEAT_NS = 0, 1, 2
+# Further behind than this (ten updates: a start-up backlog, a burst, a stall) the worker jumps to the newest
+# update: an estimate of the past is of no use to the controller, and working through the backlog would keep
+# every later estimate late too.
+MAX_BACKLOG_US = 50_000
+_UPDATES, _RESULTS_DROPPED, _HEARTBEAT_NS, _SKIPPED = 0, 1, 2, 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,6 +56,7 @@ class WorkerStats:
     attitude_dropped: int
     heartbeat_age_s: float
     restarts: int
+    events_skipped: int = 0  # events the worker passed over to catch up (MAX_BACKLOG_US)
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,11 +68,12 @@ class _Channels:
     counters: Any
 
 
-def _run(config: Config, channels: _Channels) -> None:
+def _run(config: Config, channels: _Channels, max_backlog_us: int | None) -> None:
     """The worker process's body."""
     ring = EventRing.attach(channels.ring)
     estimator = CableEstimator(config)
     period = estimator.update_period_us
+    window_us = round(config.estimator.window_ms * 1000)
     samples: deque[tuple[int, float, float, float]] = deque(maxlen=ATTITUDE_HISTORY)
     track = AttitudeTrack.level()
     pending: EventArray = np.empty(0, dtype=EVENT_DTYPE)
@@ -88,6 +94,11 @@ def _run(config: Config, channels: _Channels) -> None:
                 first = int(pending["t"][0])
                 next_update = first - first % period + period
             newest = int(pending["t"][-1])
+            if max_backlog_us is not None and newest - next_update > max_backlog_us:
+                next_update = newest - newest % period
+                cut = int(np.searchsorted(pending["t"], next_update - window_us))
+                channels.counters[_SKIPPED] += cut
+                pending = pending[cut:]
             while next_update < newest:
                 cut = int(np.searchsorted(pending["t"], next_update, side="right"))
                 batch, pending = pending[:cut], pending[cut:]
@@ -120,8 +131,10 @@ def _offer(q: Any, item: TimedEstimate, counters: Any) -> None:
 class EstimatorWorker:
     """Parent side: start, feed, collect, watch and restart the estimator process."""
 
-    def __init__(self, config: Config, ring_capacity: int = 1 << 22) -> None:
-        self.config = config
+    def __init__(self, config: Config, ring_capacity: int = 1 << 22,
+                 max_backlog_us: int | None = MAX_BACKLOG_US) -> None:
+        """max_backlog_us None: never skip ahead (every update of a file fed faster than real time)."""
+        self.config, self.max_backlog_us = config, max_backlog_us
         self._ctx = mp.get_context("spawn")
         self.ring = EventRing.create(ring_capacity)
         self._process: Any = None
@@ -132,12 +145,12 @@ class EstimatorWorker:
     def start(self) -> None:
         """Start (or restart, after a crash) the worker with a fresh estimator and queues."""
         self.stop()
-        counters = self._ctx.Array("q", 3, lock=False)
+        counters = self._ctx.Array("q", 4, lock=False)
         counters[_HEARTBEAT_NS] = time.monotonic_ns()
         self._channels = _Channels(self.ring.handle, self._ctx.Queue(ATTITUDE_QUEUE), self._ctx.Queue(RESULT_QUEUE),
                                    self._ctx.Event(), counters)
-        self._process = self._ctx.Process(target=_run, args=(self.config, self._channels), name="cable-estimator",
-                                          daemon=True)
+        self._process = self._ctx.Process(target=_run, args=(self.config, self._channels, self.max_backlog_us),
+                                          name="cable-estimator", daemon=True)
         self._process.start()
         self.restarts += 1
 
@@ -170,9 +183,10 @@ class EstimatorWorker:
         return out
 
     def stats(self) -> WorkerStats:
-        c = self._channels.counters if self._channels is not None else [0, 0, time.monotonic_ns()]
+        c = self._channels.counters if self._channels is not None else [0, 0, time.monotonic_ns(), 0]
         return WorkerStats(int(c[_UPDATES]), int(c[_RESULTS_DROPPED]), self.ring.stats().dropped, self.attitude_dropped,
-                           (time.monotonic_ns() - int(c[_HEARTBEAT_NS])) / 1e9, max(self.restarts, 0))
+                           (time.monotonic_ns() - int(c[_HEARTBEAT_NS])) / 1e9, max(self.restarts, 0),
+                           int(c[_SKIPPED]))
 
     def stop(self, timeout_s: float = 2.0) -> None:
         """Ask the worker to stop, then make it."""

@@ -35,7 +35,8 @@ def worker_period(worker: EstimatorWorker) -> int:
 
 
 def test_worker_estimates_equal_the_offline_ones(indoor_scene: SimulatedScene) -> None:
-    worker = EstimatorWorker(indoor_scene.config, ring_capacity=1 << 20)
+    # Fed faster than real time: without max_backlog_us the worker works through every update.
+    worker = EstimatorWorker(indoor_scene.config, ring_capacity=1 << 20, max_backlog_us=None)
     worker.start()
     try:
         got = _feed(worker, indoor_scene, 2.0)
@@ -54,7 +55,7 @@ def test_worker_estimates_equal_the_offline_ones(indoor_scene: SimulatedScene) -
 
 
 def test_a_killed_worker_is_seen_and_restarted(indoor_scene: SimulatedScene) -> None:
-    worker = EstimatorWorker(indoor_scene.config, ring_capacity=1 << 20)
+    worker = EstimatorWorker(indoor_scene.config, ring_capacity=1 << 20, max_backlog_us=None)
     worker.start()
     try:
         _feed(worker, indoor_scene, 0.5)
@@ -81,5 +82,31 @@ def test_a_burst_beyond_the_ring_drops_the_oldest_and_says_so(indoor_scene: Simu
     try:
         lost = worker.write_events(indoor_scene.events[:5000])  # not started: nobody reads
         assert lost == 4000 and worker.stats().events_dropped == 4000
+    finally:
+        worker.close()
+
+
+def test_a_worker_far_behind_jumps_to_the_newest_update_and_says_so(indoor_scene: SimulatedScene) -> None:
+    worker = EstimatorWorker(indoor_scene.config, ring_capacity=1 << 20)
+    worker.start()
+    try:
+        events = indoor_scene.events
+        worker.write_events(events[events["t"] < 1_000_000])  # a second of events at once: a backlog
+        deadline, got = time.monotonic() + 30, []
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.01)
+            got += worker.estimates()
+        newest = int(events["t"][events["t"] < 1_000_000][-1])
+        assert got and newest - got[0].estimate.t_us <= 10_000  # not 200 estimates of the past first
+        assert worker.stats().events_skipped > 0
+        later = events[(events["t"] >= 1_000_000) & (events["t"] < 1_200_000)]
+        for chunk in np.array_split(later, 40):  # then at the camera's pace: every update again
+            worker.write_events(chunk)
+            time.sleep(0.005)
+        while len(got) < 30 and time.monotonic() < deadline:
+            time.sleep(0.01)
+            got += worker.estimates()
+        t = np.array([g.estimate.t_us for g in got[1:]])
+        assert len(t) >= 30 and np.all(np.diff(t) == worker_period(worker))
     finally:
         worker.close()
