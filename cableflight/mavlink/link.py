@@ -76,7 +76,9 @@ class MavLink:
         self.autopilot_heartbeat: Message | None = None
         self.callbacks: list[Callable[[Message], None]] = []
         self._waiters: set[Waiter] = set()
-        self._queue: asyncio.Queue[bytes] = asyncio.Queue(SEND_QUEUE_FRAMES)
+        # (frame, called with the monotonic time once the frame is written to the transport, or None)
+        self._transport: Transport | None = None  # while connected
+        self._queue: asyncio.Queue[tuple[bytes, Callable[[float], None] | None]] = asyncio.Queue(SEND_QUEUE_FRAMES)
         self._codec = self._new_codec()
         self.stats = {"received": 0, "bad": 0, "sent": 0, "dropped": 0, "reconnects": 0}
 
@@ -109,13 +111,26 @@ class MavLink:
 
     # ---- sending --------------------------------------------------------------------------------------
 
-    def send(self, msg: Message) -> None:
-        """Queue a message (never blocks); dropped, and counted, only when the link has been down a while."""
+    def send(self, msg: Message, on_written: Callable[[float], None] | None = None) -> None:
+        """Queue a message (never blocks); dropped, and counted, only when the link has been down a while.
+        on_written gets the time the frame went to the transport (what latency is measured to)."""
         frame = msg.pack(self._codec)
+        # Nothing queued ahead of it: straight to a transport that will not block (TCP, UDP), saving the hop
+        # through the writer task (1.7 ms at the median on the daemon's busy loop); order is kept.
+        if self._transport is not None and self._queue.empty():
+            try:
+                written = self._transport.write_nowait(frame)
+            except OSError:
+                written = False  # the writer task meets the error too, and the link reconnects
+            if written:
+                self.stats["sent"] += 1
+                if on_written is not None:
+                    on_written(time.monotonic())
+                return
         if self._queue.full():
             self._queue.get_nowait()
             self.stats["dropped"] += 1
-        self._queue.put_nowait(frame)
+        self._queue.put_nowait((frame, on_written))
 
     def command_long(self, command: int, *params: float, confirmation: int = 0) -> None:
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
@@ -151,6 +166,7 @@ class MavLink:
         while not self._queue.empty():  # what was queued while down is stale: never send old targets late
             self._queue.get_nowait()
         self.state = LinkState.CONNECTED
+        self._transport = transport
         self.connected.set()
         log.info("link_connected", endpoint=str(self.endpoint))
         try:
@@ -161,6 +177,7 @@ class MavLink:
         except* (ConnectionError, OSError) as group:
             log.warning("link_lost", endpoint=str(self.endpoint), error=str(group.exceptions[0]))
         finally:
+            self._transport = None
             self.connected.clear()
             self.state = LinkState.DISCONNECTED
             await transport.close()
@@ -192,9 +209,11 @@ class MavLink:
 
     async def _writer(self, transport: Transport) -> None:
         while True:
-            frame = await self._queue.get()
+            frame, on_written = await self._queue.get()
             await transport.write(frame)
             self.stats["sent"] += 1
+            if on_written is not None:
+                on_written(time.monotonic())
 
     async def _heartbeat(self) -> None:
         while True:

@@ -71,10 +71,17 @@ def _parse_serial(text: str, url: str) -> Endpoint:
     return Endpoint("serial", device=device, baud=baud)
 
 
+NOWAIT_BUFFER_BYTES = 16 << 10  # more unsent than this in the socket's buffer: writes queue and wait
+
+
 class Transport(Protocol):
     async def read(self) -> bytes: ...
 
     async def write(self, data: bytes) -> None: ...
+
+    def write_nowait(self, data: bytes) -> bool:
+        """Write now if that cannot block (False: use write)."""
+        ...
 
     async def close(self) -> None: ...
 
@@ -92,6 +99,12 @@ class _Tcp:
     async def write(self, data: bytes) -> None:
         self._writer.write(data)
         await self._writer.drain()
+
+    def write_nowait(self, data: bytes) -> bool:
+        if self._writer.transport.get_write_buffer_size() > NOWAIT_BUFFER_BYTES or self._writer.is_closing():
+            return False  # the kernel is not taking bytes: let write() wait for drain
+        self._writer.write(data)
+        return True
 
     async def close(self) -> None:
         self._writer.close()
@@ -124,11 +137,15 @@ class _Udp:
         return await self._protocol.queue.get()
 
     async def write(self, data: bytes) -> None:
+        self.write_nowait(data)
+
+    def write_nowait(self, data: bytes) -> bool:
         if self._listening:
             if self._protocol.peer is not None:  # udpin answers whoever spoke last, as MAVProxy does
                 self._transport.sendto(data, self._protocol.peer)
         else:
             self._transport.sendto(data)
+        return True
 
     async def close(self) -> None:
         self._transport.close()
@@ -146,6 +163,9 @@ class _Serial:
 
     async def write(self, data: bytes) -> None:
         await asyncio.to_thread(self._port.write, data)
+
+    def write_nowait(self, data: bytes) -> bool:
+        return False  # a UART write blocks for the bytes' time on the wire: only from the writer's thread
 
     async def close(self) -> None:
         await asyncio.to_thread(self._port.close)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 
 import numpy as np
 import pytest
@@ -210,13 +211,16 @@ def test_liveness_is_any_message_not_only_heartbeats() -> None:
 def test_attitude_targets_are_rate_limited_and_timed() -> None:
     async def body(r: Rig) -> None:
         sender = r.autopilot.sender
+        started = time.monotonic()
         for _ in range(300):  # far faster than 100 Hz
             r.autopilot.stream(AttitudeTarget(0.0, 0.0, 0.0, 0.0))
             await asyncio.sleep(0.001)
+        elapsed = time.monotonic() - started
         await asyncio.sleep(0.05)
         intervals = np.asarray(sender.intervals_s)
-        assert sender.sent < 60 and len(intervals) > 10
-        assert intervals.min() >= sender.min_interval_s * 0.9  # never faster than max_rate_hz
+        assert len(intervals) > 10 and sender.sent <= 1.25 + elapsed / sender.min_interval_s + 5  # 5: the tail
+        # At most max_rate_hz on average; only the quarter token of slack ever goes early, and only once.
+        assert intervals.min() >= sender.min_interval_s * 0.74 and np.median(intervals) >= sender.min_interval_s * 0.95
         assert max(sender.latencies_s) <= sender.min_interval_s + 0.01  # the newest never waits beyond one slot
 
     run(body)
