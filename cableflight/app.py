@@ -325,19 +325,24 @@ class Daemon:
     # ----------------------------------------------------------------- control
     async def _control_loop(self) -> None:
         """Step on each fresh estimate, but no more often than targets may be sent (a solve whose answer
-        would be replaced before it goes out is wasted CPU), and at least every 1/min_control_hz."""
+        would be replaced before it goes out is wasted CPU), and at least every 1/min_control_hz.
+
+        An estimate that comes too soon after the last step is passed over, not waited out: sleeping to the
+        interval's end would step on an estimate up to one update period old (3 ms at the median, measured),
+        while the next estimate arrives about when the interval is up. Half an update period of slack keeps
+        the steps on the estimates' phase; the sender's token bucket holds the average rate."""
         period = 1.0 / self.config.daemon.min_control_hz
         min_interval = 1.0 / self.config.mavlink.max_rate_hz
+        slack = 0.5 * self.config.estimator.update_period_ms / 1000
         last = -math.inf
         while True:
             try:
                 async with asyncio.timeout(period):
                     await self.estimates.get()
+                if time.monotonic() - last < min_interval - slack:
+                    continue  # the next estimate will be the one
             except TimeoutError:
                 pass  # no fresh estimate: step anyway (the failsafe tiers decide what the cable state is)
-            wait = last + min_interval - time.monotonic()
-            if wait > 0:
-                await asyncio.sleep(wait)  # the newest estimate is read when the step runs
             last = time.monotonic()
             await self._control_step()
 
@@ -462,6 +467,8 @@ class Daemon:
     async def _launch(self) -> None:
         tm, c = self.ap.telemetry, self.ap.commander
         refs = self._references()
+        if refs is None and not tm.in_air:
+            raise CommandError("no mission to take off for: fly the vehicle up by hand, then start")
         height = float(refs[0][2]) if refs is not None else float(tm.position_m[2])
         if not (tm.in_air and tm.armed and tm.mode is not None and getattr(tm.mode, "name", "") == "GUIDED"):
             await c.set_mode("GUIDED")
@@ -630,6 +637,7 @@ class Daemon:
         e2e = list(self.ap.sender.end_to_end_s)[-100:]
         fields = {"state": self.state.value, "tier": self.verdict.tier.name, "reason": self.verdict.reason,
                   "events": self.intake.events, "events_dropped": stats.events_dropped + self.intake.dropped,
+                  "events_skipped": stats.events_skipped,
                   "estimates": stats.updates, "results_dropped": stats.results_dropped,
                   "worker_restarts": stats.restarts, "source": self.source.describe(),
                   "estimate_age_ms": 1000 * health.estimate_age_s if math.isfinite(health.estimate_age_s) else None,
