@@ -1,0 +1,209 @@
+"""End-to-end latency of the daemon: from the newest event in an estimate's window to the SET_ATTITUDE_TARGET
+that used it leaving for the autopilot, at indoor and outdoor event rates, and the daemon's CPU.
+
+Usage:
+    python tools/bench/latency.py [--duration S] [--seed K] [--no-append]
+
+For each scene a simulated recording (made once, cached under $CABLEFLIGHT_CACHE/bench) is replayed in real
+time as the daemon's event source (standing in for the USB reader), while the real daemon (estimator worker
+process, NMPC, MAVLink link) flies the simulated ArduCopter (`cableflight sitl`, its own process) along a long
+leg. Once the daemon streams, every target sent is timed against the host arrival of the newest event in the
+estimate it used (the daemon's own "sent" records). CPU is the daemon's process plus its estimator worker,
+over the same window, in cores. Both scenes run in one invocation so their ratio is taken under the same load.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import asyncio  # noqa: E402
+import contextlib  # noqa: E402
+import socket  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from record import append_section  # noqa: E402
+
+from cableflight.app import Daemon  # noqa: E402
+from cableflight.config import Config, load_config  # noqa: E402
+from cableflight.control.compiled import default_cache_dir  # noqa: E402
+from cableflight.flightlog import read_flight_log  # noqa: E402
+from cableflight.mission.geodesy import geodetic_from_enu  # noqa: E402
+from cableflight.mission.plan import FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, NAV_WAYPOINT, Fence, Mission, MissionItem  # noqa: E402
+from cableflight.mission.states import FlightState  # noqa: E402
+from cableflight.runtime.sources import ReplayFeed  # noqa: E402
+from cableflight.sim.dry_run import DEFAULT_HOME, dry_run_config  # noqa: E402
+from cableflight.sim.recording import config_toml  # noqa: E402
+
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+@dataclass
+class SceneResult:
+    scene: str
+    events_per_s: float
+    targets_per_s: float
+    e2e_ms: np.ndarray
+    to_estimate_ms: np.ndarray  # newest event's arrival -> its estimate in the daemon (the worker and its queue)
+    daemon_cores: float
+    worker_cores: float
+
+
+def _recording(scene: str, duration_s: float, seed: int) -> Path:
+    out = default_cache_dir() / "bench" / f"{scene}-{duration_s:g}s-seed{seed}"
+    if not (out / "config.toml").exists():
+        print(f"simulating the {scene} recording once ({duration_s:g} s) into {out} ...", flush=True)
+        subprocess.run([sys.executable, "-m", "cableflight", "--log-level", "warning", "simulate-events", "--scene",
+                        scene, "--duration", str(duration_s), "--seed", str(seed), "--out", str(out)], check=True)
+    return out
+
+
+def _config(recording: Path, state_dir: Path) -> Config:
+    """The dry run's vehicle and NMPC, the recording's camera, mount, cable and estimator, replayed."""
+    scene, base = load_config(recording / "config.toml"), dry_run_config()
+    events = next(recording.glob("events.*"))
+    daemon = base.daemon.model_copy(update={"source": "replay", "replay_file": str(events), "state_dir": str(state_dir),
+                                            "nmpc_deadline_ms": 40.0})
+    return base.model_copy(update={"camera": scene.camera, "mount": scene.mount, "cable": scene.cable,
+                                   "estimator": scene.estimator, "daemon": daemon})
+
+
+def _long_leg() -> Mission:
+    """Take off to 2 m and head 40 m east: the daemon streams for the whole benchmark window."""
+    lat, lon, _ = geodetic_from_enu(np.array([40.0, 0.0, 0.0]), DEFAULT_HOME)
+    items = (MissionItem(1, FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, z=2.0),
+             MissionItem(2, FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, x=float(lat), y=float(lon), z=2.0))
+    return Mission(DEFAULT_HOME, items, Fence())
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+@contextlib.contextmanager
+def _vehicle(config_file: Path, port: int):  # type: ignore[no-untyped-def]
+    home = ",".join(f"{v:.7f}" for v in DEFAULT_HOME)
+    proc = subprocess.Popen([sys.executable, "-m", "cableflight", "--log-level", "warning", "sitl", "--port", str(port),
+                             "--home", home, "--config", str(config_file), "--wind", "1.0", "--gust", "0.7"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 20
+        while True:
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                break
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise SystemExit("the simulated vehicle did not start")
+            time.sleep(0.1)
+        yield proc
+    finally:
+        proc.terminate()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(5)
+
+
+async def _measure(daemon: Daemon, window_s: float) -> tuple[float, float, float, float, float, int]:
+    """Wait for streaming, then measure over the window (or until the recording ends)."""
+    async with asyncio.timeout(90):
+        while daemon.state is not FlightState.ACTIVE:
+            if daemon.state in (FlightState.FAILSAFE, FlightState.HOLD, FlightState.DONE):
+                raise SystemExit(f"the daemon went to {daemon.state.value} before streaming ({daemon.verdict.reason})")
+            await asyncio.sleep(0.05)
+    assert isinstance(daemon.source, ReplayFeed) and daemon.worker._process is not None
+    replay, worker_pid = daemon.source.source, daemon.worker._process.pid
+    t0, cpu0, wcpu0, ev0 = time.monotonic(), time.process_time(), _cpu_s(worker_pid), replay.delivered
+    while time.monotonic() - t0 < window_s and not replay.done.is_set():
+        await asyncio.sleep(0.05)
+    t1, cpu1, wcpu1, ev1 = time.monotonic(), time.process_time(), _cpu_s(worker_pid), replay.delivered
+    return t0, t1, cpu1 - cpu0, wcpu1 - wcpu0, (ev1 - ev0) / (t1 - t0), daemon.ap.sender.sent
+
+
+def run_scene(scene: str, recording: Path, window_s: float, keep: Path | None = None) -> SceneResult:
+    with tempfile.TemporaryDirectory() as tmp:
+        state = keep / scene if keep else Path(tmp)
+        state.mkdir(parents=True, exist_ok=True)
+        config = _config(recording, state)
+        config_file = state / "config.toml"
+        config_file.write_text(config_toml(config), encoding="utf-8")
+        port = _free_port()
+        with _vehicle(config_file, port):
+            daemon = Daemon(config, _long_leg(), connect=f"tcp:127.0.0.1:{port}", auto_start=True, state_dir=state,
+                            operator_socket=state / "op.sock")
+
+            async def main() -> tuple[float, float, float, float, float, int]:
+                async with asyncio.TaskGroup() as tg:
+                    tg.create_task(daemon.run())
+                    try:
+                        return await _measure(daemon, window_s)
+                    finally:
+                        daemon.stop()
+
+            t0, t1, cpu, wcpu, rate, _ = asyncio.run(main())
+        records = read_flight_log(state / "logs").records
+    sent = [r for r in records if r["kind"] == "sent" and t0 <= float(r["t_s"]) <= t1]
+    timed = [r for r in sent if r["e2e_ms"] is not None]
+    e2e = np.array([float(r["e2e_ms"]) for r in timed])
+    # The estimate a target used is the newest collected before it went out: the rest of e2e is the worker's.
+    collected = np.array([float(r["t_s"]) for r in records if r["kind"] == "estimate"])
+    sent_s = np.array([float(r["t_s"]) for r in timed])
+    used = collected[np.maximum(np.searchsorted(collected, sent_s) - 1, 0)]
+    span = t1 - t0
+    return SceneResult(scene, rate, len(sent) / span, e2e, e2e - 1000 * (sent_s - used), cpu / span, wcpu / span)
+
+
+def _table(results: list[SceneResult]) -> str:
+    rows = ["| scene | events/s | targets/s | e2e p50 | p90 | p99 | max | of it, to the estimate p50 / p99 "
+            "| daemon CPU (main + estimator) |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        p50, p90, p99 = np.percentile(r.e2e_ms, [50, 90, 99]) if len(r.e2e_ms) else (np.nan,) * 3
+        top = r.e2e_ms.max() if len(r.e2e_ms) else np.nan
+        rows.append(f"| {r.scene} | {r.events_per_s / 1e6:.2f} M | {r.targets_per_s:.0f} | {p50:.1f} ms | "
+                    f"{p90:.1f} ms | {p99:.1f} ms | {top:.1f} ms | {np.percentile(r.to_estimate_ms, 50):.1f} / "
+                    f"{np.percentile(r.to_estimate_ms, 99):.1f} ms | {r.daemon_cores + r.worker_cores:.2f} cores "
+                    f"({r.daemon_cores:.2f} + {r.worker_cores:.2f}) |")
+    if len(results) == 2 and all(len(r.e2e_ms) for r in results):
+        ratio = np.percentile(results[1].e2e_ms, 99) / np.percentile(results[0].e2e_ms, 99)
+        rows.append(f"\n{results[1].scene} / {results[0].scene} p99 latency: {ratio:.2f}x")
+    return "\n".join(rows) + "\n"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--duration", type=float, default=16.0, help="recording length, s (the window is what "
+                        "remains once the daemon streams)")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--scenes", default="indoor,outdoor", help="comma-separated (default both)")
+    parser.add_argument("--keep", type=Path, metavar="DIR", help="keep each scene's flight log under DIR/<scene>")
+    parser.add_argument("--no-append", action="store_true", help="print only, do not touch docs/benchmarks.md")
+    args = parser.parse_args()
+    results = []
+    for scene in args.scenes.split(","):
+        recording = _recording(scene, args.duration, args.seed)
+        results.append(run_scene(scene, recording, args.duration, args.keep))
+        print(f"{scene}: {len(results[-1].e2e_ms)} targets timed", flush=True)
+    table = _table(results)
+    print(table)
+    if not args.no_append:
+        append_section("benchmarks.md", "End-to-end latency, newest event to SET_ATTITUDE_TARGET",
+                       "Target p99 <= 10 ms, the daemon under one core at outdoor rates. The simulated vehicle "
+                       "runs beside it on the same cores.", table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
