@@ -69,6 +69,7 @@ from cableflight.runtime.sd_notify import Notifier
 from cableflight.runtime.sources import EventIntake, EventSource, make_source
 from cableflight.runtime.supervise import Mailbox, RestartPolicy
 from cableflight.sim.camera_process import PoseSample, SimCameraProcess
+from cableflight.sim.telemetry_pendulum import TelemetryPendulum
 
 __all__ = ["Daemon"]
 
@@ -83,6 +84,8 @@ PREFLIGHT_PERIOD_S = 0.5
 TELEMETRY_LOG_PERIOD_S = 0.1
 HEALTH_LOG_PERIOD_S = 1.0
 VEHICLE_WATCH_PERIOD_S = 0.05
+MAX_TENSION_WEIGHTS = 5.0  # a load cell reading above this many load weights is not believed
+SIM_CABLE_TRUTH_STALE_S = 1.0  # sim_cable auto: no CBL_* from the vehicle this long, the pendulum takes over
 WORKER_STALL_S = 2.0  # the worker's heartbeat older than this: hung, restart it
 LAUNCH_TIMEOUT_S = 60.0
 CABLE_IN_AIR_TIMEOUT_S = 10.0
@@ -121,7 +124,7 @@ class Daemon:
         self.config, self.mission, self.auto_start = config, mission, auto_start
         self.state_dir = Path(state_dir or d.state_dir)
         mav_cfg = config.mavlink if connect is None else config.mavlink.model_copy(update={"connect": connect})
-        self.ap = Autopilot.from_config(mav_cfg, request_cable_truth=d.source == "sim")
+        self.ap = Autopilot.from_config(mav_cfg, request_cable_truth=d.source == "sim" or d.tension_value_name is not None)
         self.ap.sender.on_sent = self._on_sent
         self.ap.link.callbacks.append(self._on_message)
         self.flightlog = FlightLog(self.state_dir / "logs", max_bytes=d.log_max_mb << 20, sync_interval_s=math.inf,
@@ -134,6 +137,7 @@ class Daemon:
         self.source: EventSource = make_source(config, self.intake, self.camera)
         self.control = ControlLoop(make_nmpc(config.nmpc.backend, spec_from_config(config)), d.nmpc_deadline_ms / 1e3)
         self.tension_N = d.tension_N if d.tension_N is not None else config.cable.load_mass_kg * GRAVITY
+        self.tension_source = "config"
         self.limits = limits_from_config(config.failsafe)
         self.operator = OperatorServer(Path(operator_socket or d.operator_socket), self._operator)
         self.notifier = notifier or Notifier()
@@ -154,7 +158,8 @@ class Daemon:
         self.predicted_load_in_fence = True
         self._attitudes: deque[tuple[float, FloatArray]] = deque(maxlen=8)  # (autopilot s, roll pitch yaw)
         self._position: tuple[float, FloatArray, FloatArray] | None = None  # (autopilot s, position, velocity)
-        self._last_truth_t = math.nan
+        self._last_truth_t = -math.inf
+        self.pendulum = TelemetryPendulum(config.cable.length_m)
         self._verdict_sent: tuple[Tier, FlightState] | None = None
         self._worker_policy = RestartPolicy()
         self._worker_restart_at: float | None = None
@@ -257,16 +262,30 @@ class Daemon:
                 if self.recorder is not None:
                     self.recorder.attitude(t_us, *att)
         elif kind == "LOCAL_POSITION_NED":
-            self._position = (msg.time_boot_ms / 1000.0, tm.position_m.copy(), tm.velocity_m_s.copy())
-        elif kind == "NAMED_VALUE_FLOAT" and self.camera is not None:
+            t_s = msg.time_boot_ms / 1000.0
+            self._position = (t_s, tm.position_m.copy(), tm.velocity_m_s.copy())
+            if self.camera is not None and self._sim_cable_from_pendulum(t_s):
+                self._render_cable(t_s, self.pendulum.update(t_s, tm.velocity_m_s), "pendulum")
+        elif kind == "NAMED_VALUE_FLOAT" and self.camera is not None and self.config.daemon.sim_cable != "pendulum":
             truth = tm.cable_truth
             if truth is not None and truth.t_boot_s != self._last_truth_t:
                 self._last_truth_t = truth.t_boot_s
-                self.flightlog.write("truth", truth=[truth.t_boot_s, truth.phi_L, truth.theta_L, truth.phi_L_dot,
-                                                     truth.theta_L_dot])
-                pose = self._pose_at(truth.t_boot_s, truth.phi_L, truth.theta_L)
-                if pose is not None:
-                    self.camera.send_pose(pose)
+                self._render_cable(truth.t_boot_s, (truth.phi_L, truth.theta_L, truth.phi_L_dot, truth.theta_L_dot),
+                                   "vehicle")
+
+    def _sim_cable_from_pendulum(self, t_s: float) -> bool:
+        """auto: the vehicle's own cable while it publishes one (the project's simulated copter), else the
+        pendulum (ArduPilot SITL flies no load)."""
+        mode = self.config.daemon.sim_cable
+        return mode == "pendulum" or (mode == "auto" and not t_s - self._last_truth_t < SIM_CABLE_TRUTH_STALE_S)
+
+    def _render_cable(self, t_s: float, state: tuple[float, float, float, float], source: str) -> None:
+        """The simulated camera renders this cable state; it is the flight's truth, and logged as such."""
+        assert self.camera is not None
+        self.flightlog.write("truth", truth=[t_s, *state], source=source)
+        pose = self._pose_at(t_s, state[0], state[1])
+        if pose is not None:
+            self.camera.send_pose(pose)
 
     def _event_time_us(self, autopilot_s: float) -> int | None:
         """An autopilot time on the events' clock: the sim camera runs on the autopilot's; the DAVIS on its own."""
@@ -369,9 +388,10 @@ class Daemon:
         target = lead_point(start, self.target_m, x[:3], self.config.daemon.max_lead_m)
         if self._warm_up_pending:
             self._warm_up_pending = False
-            solve_s = await asyncio.to_thread(self.control.warm_up, x, target, yaw, self.tension_N)
+            solve_s = await asyncio.to_thread(self.control.warm_up, x, target, yaw, self._tension()[0])
             log.info("nmpc_warmed_up", last_solve_ms=round(1000 * solve_s, 2))
-        out = await asyncio.to_thread(self.control.step, time.monotonic(), x, cable, mode, target, yaw, self.tension_N)
+        tension, self.tension_source = self._tension()
+        out = await asyncio.to_thread(self.control.step, time.monotonic(), x, cable, mode, target, yaw, tension)
         if not may_stream(self.state, self.vehicle):
             return  # the state changed during the solve: this answer goes nowhere
         roll, pitch, yaw_target, climb = (float(v) for v in out.u)
@@ -381,11 +401,29 @@ class Daemon:
     def _after_step(self, x: FloatArray, out: ControlOutput, mode: Action, steer: FloatArray) -> None:
         self.flightlog.write("command", u=out.u, source=out.source, status=out.status, mode=mode.value,
                              solve_ms=1000 * out.solve_time_s, cable_used=out.cable_used,
-                             failures=out.failures_in_row, target=self.target_m, steer=steer)
+                             failures=out.failures_in_row, target=self.target_m, steer=steer,
+                             tension_N=self._tension()[0], tension_from=self.tension_source)
         self.predicted_load_in_fence = self._load_in_fence(out.predicted_states)
         if out.failures_in_row >= self.limits.max_nmpc_failures or not self.predicted_load_in_fence:
             self._check_health(time.monotonic())  # act on this step, not at the next health tick
         self._advance_waypoint(x)
+
+    def _tension(self) -> tuple[float, str]:
+        """The load cell's reading while it is fresh and plausible, else the configured tension."""
+        d = self.config.daemon
+        if d.tension_value_name is None:
+            return self.tension_N, "config"
+        reading = self.ap.telemetry.named_values.get(d.tension_value_name)
+        if reading is None:
+            return self.tension_N, "config (no load cell reading)"
+        value, at = reading
+        if time.monotonic() - at > d.tension_max_age_s:
+            return self.tension_N, "config (load cell stale)"
+        # Slack (<= 0) or many times the load's weight is a broken cell or a snag, not a swing: the NMPC's
+        # model has a taut cable, and its still-load tension is the safer guess.
+        if not 0.0 < value < MAX_TENSION_WEIGHTS * self.config.cable.load_mass_kg * GRAVITY:
+            return self.tension_N, "config (load cell implausible)"
+        return value, "load cell"
 
     def _load_in_fence(self, states: FloatArray | None) -> bool:
         if states is None or self.mission is None or not (self.mission.fence.polygons or self.mission.fence.circles):

@@ -294,6 +294,8 @@ class DaemonConfig(_Section):
     state_dir: str = "/var/lib/cableflight"
     operator_socket: str = "/run/cableflight/operator.sock"
     tension_N: float | None = Field(default=None, gt=0.0)
+    tension_value_name: str | None = Field(default=None, min_length=1, max_length=10)
+    tension_max_age_s: float = Field(default=0.5, gt=0.0)
     min_control_hz: float = Field(default=50.0, gt=0.0, le=1000.0)
     nmpc_deadline_ms: float = Field(default=8.0, gt=0.0)
     max_lead_m: float = Field(default=2.0, gt=0.0)
@@ -307,6 +309,7 @@ class DaemonConfig(_Section):
     record_max_mb: int = Field(default=512, ge=1)
     log_max_mb: int = Field(default=64, ge=1)
     log_keep_mb: int = Field(default=2048, ge=1)
+    sim_cable: Literal["auto", "vehicle", "pendulum"] = "auto"
     sim_render_step_ms: float = Field(default=5.0, gt=0.0, le=50.0)
     sim_seed: int = Field(default=0, ge=0)
 

@@ -40,6 +40,9 @@ class CableTruth:
     theta_L_dot: float
 
 
+_CABLE_TRUTH_NAMES = frozenset({"CBL_PHI", "CBL_THT", "CBL_PHID", "CBL_THTD"})
+
+
 @dataclass
 class Telemetry:
     """Latest values; each group with the monotonic time it arrived (nan before the first)."""
@@ -61,6 +64,8 @@ class Telemetry:
     cable_truth: CableTruth | None = None
     autopilot_boot_s: float = math.nan
     received_s: dict[str, float] = field(default_factory=dict)
+    # Every NAMED_VALUE_FLOAT by name: (value, monotonic arrival), e.g. a load cell's tension.
+    named_values: dict[str, tuple[float, float]] = field(default_factory=dict)
     _cable_parts: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -131,7 +136,8 @@ class Telemetry:
     def _on_named_value_float(self, m: Message) -> None:
         name = m.name.decode(errors="replace") if isinstance(m.name, bytes) else m.name
         name = name.rstrip("\x00")
-        if not name.startswith("CBL_"):
+        self.named_values[name] = (float(m.value), time.monotonic())
+        if name not in _CABLE_TRUTH_NAMES:
             return
         self._cable_parts[name] = float(m.value)
         if name == "CBL_THTD" and len(self._cable_parts) == 4:  # the last of the four in each burst

@@ -15,7 +15,8 @@ Not modelled: the load's contact with the ground (landed, the vehicle and the ha
 RC input, AUTO missions, terrain.
 
 The true cable state goes out as NAMED_VALUE_FLOAT "CBL_PHI", "CBL_THT" (rad) and "CBL_PHID", "CBL_THTD"
-(rad/s): the paper's phi_L, theta_L in W (ENU) and their rates, for the simulated camera.
+(rad/s): the paper's phi_L, theta_L in W (ENU) and their rates, for the simulated camera; and "CBL_TENS", the
+cable's tension in N, as a load cell under the vehicle would publish it (e.g. from a Lua script).
 """
 
 from __future__ import annotations
@@ -235,7 +236,8 @@ class SimulatedCopter:
         phi, theta, phi_dot, theta_dot = cable_state(s.n, s.n_dot)
         t = self._boot_ms()
         return [mav.MAVLink_named_value_float_message(t, key.encode(), value) for key, value in
-                (("CBL_PHI", phi), ("CBL_THT", theta), ("CBL_PHID", phi_dot), ("CBL_THTD", theta_dot))]
+                (("CBL_PHI", phi), ("CBL_THT", theta), ("CBL_PHID", phi_dot), ("CBL_THTD", theta_dot),
+                 ("CBL_TENS", self.plant.tension_N))]
 
     def _global_position(self) -> Message:
         s = self.plant.state

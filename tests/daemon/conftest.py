@@ -19,6 +19,7 @@ import numpy as np
 
 from cableflight.app import Daemon
 from cableflight.config import Config
+from cableflight.flightlog import read_flight_log
 from cableflight.mission.geodesy import geodetic_from_enu
 from cableflight.mission.plan import (
     FRAME_GLOBAL_RELATIVE_ALT,
@@ -81,6 +82,11 @@ class Flight:
             return receive(msg)
 
         self.vehicle.receive = logged  # type: ignore[method-assign]
+
+
+def records(tmp: Path, kind: str) -> list[dict[str, Any]]:
+    """The flight log's records of one kind."""
+    return [r for r in read_flight_log(tmp / "logs").records if r["kind"] == kind]
 
 
 def flight_config(**failsafe: Any) -> Config:

@@ -8,20 +8,15 @@ import signal
 import time
 from pathlib import Path
 
-from cableflight.flightlog import read_flight_log
 from cableflight.mavlink.ardupilot import CopterMode
 from cableflight.mission.plan import Fence
 from cableflight.mission.states import FlightState
 from cableflight.runtime.sources import SimCameraFeed
-from tests.daemon.conftest import Flight, flight_config, fly, leg_mission
-
-
-def _records(tmp: Path, kind: str) -> list[dict[str, object]]:
-    return [r for r in read_flight_log(tmp / "logs").records if r["kind"] == kind]
+from tests.daemon.conftest import Flight, flight_config, fly, leg_mission, records
 
 
 def _verdict_tiers(tmp: Path) -> list[object]:
-    return [r["tier"] for r in _records(tmp, "verdict")]
+    return [r["tier"] for r in records(tmp, "verdict")]
 
 
 def test_a_camera_unplugged_steps_down_the_tiers_to_hold_and_brake(tmp_path: Path) -> None:
@@ -38,12 +33,12 @@ def test_a_camera_unplugged_steps_down_the_tiers_to_hold_and_brake(tmp_path: Pat
         assert f.daemon.state is FlightState.HOLD  # back, but only the operator resumes
 
     fly(tmp_path, body)
-    verdicts = _records(tmp_path, "verdict")
+    verdicts = records(tmp_path, "verdict")
     hold = max(i for i, v in enumerate(verdicts) if v["tier"] == "HOLD")
     # The camera gone: no swing feedback at once (no point predicting a cable nobody sees), HOLD after 3 s.
     assert verdicts[hold - 1]["tier"] == "NO_SWING_FEEDBACK" and "camera down" in str(verdicts[hold - 1]["reason"])
     assert "camera down" in str(verdicts[hold]["reason"])
-    modes = {r["mode"] for r in _records(tmp_path, "command")}
+    modes = {r["mode"] for r in records(tmp_path, "command")}
     assert {"control_normal", "control_no_swing"} <= modes
 
 
@@ -62,12 +57,12 @@ def test_a_short_estimate_gap_flies_on_the_nmpc_prediction(tmp_path: Path) -> No
         assert f.daemon.state is FlightState.ACTIVE
 
     fly(tmp_path, body)
-    during = [r for r in _records(tmp_path, "verdict") if stall[0] <= float(r["t_s"]) <= stall[0] + 0.3]
+    during = [r for r in records(tmp_path, "verdict") if stall[0] <= float(r["t_s"]) <= stall[0] + 0.3]
     assert [r["tier"] for r in during][:1] == ["PREDICT"]
-    commands = [r for r in _records(tmp_path, "command") if stall[0] <= float(r["t_s"]) <= stall[0] + 0.3]
+    commands = [r for r in records(tmp_path, "command") if stall[0] <= float(r["t_s"]) <= stall[0] + 0.3]
     assert "NO_SWING_FEEDBACK" not in {r["tier"] for r in during}, [(c["status"], c["solve_ms"]) for c in commands]
     assert {r["mode"] for r in commands} >= {"control_predict"}
-    assert not [r for r in _records(tmp_path, "transition") if r["to"] == "hold"]
+    assert not [r for r in records(tmp_path, "transition") if r["to"] == "hold"]
 
 
 def test_an_estimator_crash_is_restarted_and_the_flight_carries_on(tmp_path: Path) -> None:
@@ -79,7 +74,7 @@ def test_an_estimator_crash_is_restarted_and_the_flight_carries_on(tmp_path: Pat
         assert f.daemon.state is FlightState.ACTIVE  # back within hold_after_s: the mission continues
 
     fly(tmp_path, body, config=flight_config(hold_after_s=8.0))
-    assert _records(tmp_path, "estimator_down")
+    assert records(tmp_path, "estimator_down")
     assert "NO_SWING_FEEDBACK" in _verdict_tiers(tmp_path)
 
 
@@ -91,10 +86,10 @@ def test_nmpc_deadline_overruns_fall_back_then_hold(tmp_path: Path) -> None:
         await f.until(lambda: f.vehicle.mode == CopterMode.BRAKE, 5.0, "BRAKE on the vehicle")
 
     fly(tmp_path, body)
-    commands = _records(tmp_path, "command")
+    commands = records(tmp_path, "command")
     fallback = [c for c in commands if c["source"] == "fallback"]
     assert len(fallback) == 5 and all(str(c["status"]).startswith("late") for c in fallback)
-    hold = [r for r in _records(tmp_path, "transition") if r["to"] == "hold"]
+    hold = [r for r in records(tmp_path, "transition") if r["to"] == "hold"]
     assert "NMPC failed 5 times in a row" in str(hold[0]["reason"])
 
 
@@ -136,9 +131,9 @@ def test_battery_low_returns_then_lands(tmp_path: Path) -> None:
         await f.until(lambda: f.daemon.vehicle is not None and f.daemon.vehicle.mode == "LAND", 30.0, "LAND seen")
 
     fly(tmp_path, body)
-    moves = [(r["frm"], r["to"]) for r in _records(tmp_path, "transition")]
+    moves = [(r["frm"], r["to"]) for r in records(tmp_path, "transition")]
     assert moves.index(("active", "returning")) < moves.index(("returning", "landing"))
-    modes = [r["mode"] for r in _records(tmp_path, "vehicle_mode")]
+    modes = [r["mode"] for r in records(tmp_path, "vehicle_mode")]
     assert modes.index("RTL") < modes.index("LAND")  # what the vehicle was told, in that order
 
 
@@ -148,7 +143,7 @@ def test_a_swing_past_the_limit_holds(tmp_path: Path) -> None:
         await f.until(lambda: f.vehicle.mode == CopterMode.BRAKE, 5.0, "BRAKE on the vehicle")
 
     fly(tmp_path, body, config=flight_config(max_cable_angle_rad=0.07))  # 4 deg: the first leg swings more
-    hold = [r for r in _records(tmp_path, "transition") if r["to"] == "hold"]
+    hold = [r for r in records(tmp_path, "transition") if r["to"] == "hold"]
     assert "cable at" in str(hold[0]["reason"]) and "limit 4 deg" in str(hold[0]["reason"])
 
 
@@ -161,7 +156,7 @@ def test_the_predicted_load_leaving_the_fence_holds(tmp_path: Path) -> None:
         await f.state(FlightState.HOLD, 60.0)
 
     fly(tmp_path, body, mission=mission)
-    hold = [r for r in _records(tmp_path, "transition") if r["to"] == "hold"]
+    hold = [r for r in records(tmp_path, "transition") if r["to"] == "hold"]
     assert hold[0]["reason"] == "predicted load position outside the fence"
 
 
@@ -174,3 +169,4 @@ def _box_around_home(west: float, east: float, south: float, north: float) -> tu
     corners = [(west, south), (east, south), (east, north), (west, north)]
     return tuple((float(lat), float(lon)) for lat, lon, _ in
                  (geodetic_from_enu(np.array([e, n, 0.0]), DEFAULT_HOME) for e, n in corners))
+

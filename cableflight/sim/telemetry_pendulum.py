@@ -1,0 +1,78 @@
+"""A simulated cable for a vehicle that has none: a spherical pendulum hung from the vehicle, driven by the
+acceleration its telemetry shows, for a dry run against real ArduPilot SITL.
+
+SITL flies no load, so nothing publishes a cable state; the daemon's simulated camera still needs one to
+render. The pivot's acceleration comes from the EKF velocity (LOCAL_POSITION_NED, differenced and low-passed:
+the velocity is already smooth, its difference at 10-50 Hz is not). The load is a point mass on a rigid rod:
+
+    n'' = (I - n n^T)(g - a_P) / L - |n'|^2 n - c n'
+
+with g = (0, 0, -9.81) in W (z up), a_P the pivot acceleration, L the cable length and c a small damping for
+the air the real load would meet. The coupling is one way: the swing does not push the vehicle back, as a real
+load would; against the project's own simulated vehicle the plant's coupled cable is used instead.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from cableflight.frames import cable_state
+
+__all__ = ["TelemetryPendulum"]
+
+FloatArray = npt.NDArray[np.float64]
+
+GRAVITY_W = np.array([0.0, 0.0, -9.80665])
+MAX_STEP_S = 0.002  # RK4 substep: a 1.7 m cable's period is 2.6 s, its swing well resolved
+MAX_GAP_S = 0.5  # a longer silence in the telemetry: hold the swing rather than integrate a guess across it
+
+
+class TelemetryPendulum:
+    def __init__(self, length_m: float, damping_per_s: float = 0.05, accel_time_constant_s: float = 0.05) -> None:
+        self.length_m, self.damping_per_s, self.tau_s = length_m, damping_per_s, accel_time_constant_s
+        self.n = np.array([0.0, 0.0, -1.0])  # hanging
+        self.n_dot = np.zeros(3)
+        self.accel_W = np.zeros(3)
+        self._last: tuple[float, FloatArray] | None = None
+
+    def update(self, t_s: float, velocity_W: npt.ArrayLike) -> tuple[float, float, float, float]:
+        """Advance to t_s with the pivot velocity seen then; returns (phi_L, theta_L, phi_L_dot, theta_L_dot)."""
+        v = np.asarray(velocity_W, dtype=float)
+        if self._last is not None and np.all(np.isfinite(v)):
+            t0, v0 = self._last
+            dt = t_s - t0
+            if 0.0 < dt <= MAX_GAP_S:
+                raw = (v - v0) / dt
+                alpha = 1.0 - math.exp(-dt / self.tau_s)
+                self.accel_W = self.accel_W + alpha * (raw - self.accel_W)
+                self._integrate(dt)
+            elif dt > MAX_GAP_S:
+                self.accel_W = np.zeros(3)
+        if np.all(np.isfinite(v)):
+            self._last = (t_s, v)
+        return cable_state(self.n, self.n_dot)
+
+    def _integrate(self, dt: float) -> None:
+        steps = max(1, math.ceil(dt / MAX_STEP_S))
+        h = dt / steps
+        for _ in range(steps):
+            self._rk4(h)
+        # Stay on the sphere: numerical drift off |n| = 1 (and n' off its tangent plane) would grow.
+        self.n /= np.linalg.norm(self.n)
+        self.n_dot -= (self.n_dot @ self.n) * self.n
+
+    def _rk4(self, h: float) -> None:
+        n, nd = self.n, self.n_dot
+        k1n, k1v = nd, self._accel(n, nd)
+        k2n, k2v = nd + 0.5 * h * k1v, self._accel(n + 0.5 * h * k1n, nd + 0.5 * h * k1v)
+        k3n, k3v = nd + 0.5 * h * k2v, self._accel(n + 0.5 * h * k2n, nd + 0.5 * h * k2v)
+        k4n, k4v = nd + h * k3v, self._accel(n + h * k3n, nd + h * k3v)
+        self.n = n + h / 6.0 * (k1n + 2 * k2n + 2 * k3n + k4n)
+        self.n_dot = nd + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+
+    def _accel(self, n: FloatArray, nd: FloatArray) -> FloatArray:
+        f = GRAVITY_W - self.accel_W
+        return (f - (f @ n) * n) / self.length_m - (nd @ nd) * n - self.damping_per_s * nd
