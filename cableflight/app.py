@@ -124,7 +124,9 @@ class Daemon:
         self.config, self.mission, self.auto_start = config, mission, auto_start
         self.state_dir = Path(state_dir or d.state_dir)
         mav_cfg = config.mavlink if connect is None else config.mavlink.model_copy(update={"connect": connect})
-        self.ap = Autopilot.from_config(mav_cfg, request_cable_truth=d.source == "sim" or d.tension_value_name is not None)
+        # The simulated copter streams its cable (and its load cell) as NAMED_VALUE_FLOAT only when asked.
+        wants_named_values = d.source == "sim" or d.tension_value_name is not None
+        self.ap = Autopilot.from_config(mav_cfg, request_cable_truth=wants_named_values)
         self.ap.sender.on_sent = self._on_sent
         self.ap.link.callbacks.append(self._on_message)
         self.flightlog = FlightLog(self.state_dir / "logs", max_bytes=d.log_max_mb << 20, sync_interval_s=math.inf,
