@@ -145,6 +145,7 @@ class EstimatorWorker:
     def start(self) -> None:
         """Start (or restart, after a crash) the worker with a fresh estimator and queues."""
         self.stop()
+        self.ring.renew()  # the old worker may have died holding the ring's lock
         counters = self._ctx.Array("q", 4, lock=False)
         counters[_HEARTBEAT_NS] = time.monotonic_ns()
         self._channels = _Channels(self.ring.handle, self._ctx.Queue(ATTITUDE_QUEUE), self._ctx.Queue(RESULT_QUEUE),

@@ -5,11 +5,17 @@ no pickling). The counters live in shared memory too and change only under a loc
 data writes before the counter update on weakly ordered CPUs (the Jetson's ARM cores). When the reader
 falls behind by more than the capacity, the writer overwrites the oldest events and counts them as
 dropped: a burst costs old events, never memory or the writer's time.
+
+A process killed while it holds the lock (the estimator, by SIGKILL or the OOM killer) leaves it held for
+good: every wait on it is bounded (LOCK_TIMEOUT_S), a writer that meets a dead lock drops what it was given
+and marks the ring broken, and the owner `renew()`s the lock when it restarts the reader.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
+from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing import shared_memory
 from typing import Any
@@ -18,10 +24,15 @@ import numpy as np
 
 from cableflight.events.types import EVENT_DTYPE, EventArray
 
-__all__ = ["EventRing", "RingHandle", "RingStats"]
+__all__ = ["EventRing", "RingHandle", "RingLockError", "RingStats"]
 
 _WRITE, _READ, _DROPPED = 0, 1, 2  # int64 counters in the header: events written, read, dropped (all time)
 _HEADER_BYTES = 64
+LOCK_TIMEOUT_S = 0.1  # the lock is held for a few counter updates: this long means its holder is gone
+
+
+class RingLockError(RuntimeError):
+    """The ring's lock could not be had: the process holding it stopped (the reader must be restarted)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +65,8 @@ class EventRing:
             raise ValueError(f"shared memory {shm.name} is closed")
         self._counters = np.ndarray((3,), dtype=np.int64, buffer=buf[:24])
         self._events = np.ndarray((capacity,), dtype=EVENT_DTYPE, buffer=buf[_HEADER_BYTES:])
+        self.broken = False  # a write met a dead lock: writes drop until renew()
+        self._last_stats = RingStats(0, 0, 0)
 
     @classmethod
     def create(cls, capacity: int) -> EventRing:
@@ -73,20 +86,54 @@ class EventRing:
     def handle(self) -> RingHandle:
         return RingHandle(self._shm.name, self.capacity, self._lock)
 
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        if not self._lock.acquire(timeout=LOCK_TIMEOUT_S):
+            raise RingLockError(f"event ring {self._shm.name}: lock not released in {LOCK_TIMEOUT_S:g} s")
+        try:
+            yield
+        finally:
+            self._lock.release()
+
+    def renew(self) -> None:
+        """Owner only, with no reader running: a fresh lock (the old one may have died held), the backlog
+        skipped; what a new reader attaches to from `handle`."""
+        if not self._owner:
+            raise ValueError("only the ring's creator renews its lock")
+        self._lock = mp.get_context("spawn").Lock()
+        with self._locked():
+            self._counters[_READ] = self._counters[_WRITE]
+        self.broken = False
+
     def stats(self) -> RingStats:
-        with self._lock:
-            written, read, dropped = (int(v) for v in self._counters)
-        return RingStats(written, read, dropped)
+        """The counters (the last ones read, if the lock is dead)."""
+        try:
+            with self._locked():
+                written, read, dropped = (int(v) for v in self._counters)
+        except RingLockError:
+            return self._last_stats
+        self._last_stats = RingStats(written, read, dropped)
+        return self._last_stats
 
     def write(self, events: EventArray) -> int:
         """Append events (oldest first); returns how many events (older ones, or the oldest of these) were lost."""
         total = len(events)
         if total == 0:
             return 0
+        if self.broken:
+            return total
+        try:
+            return self._write(events)
+        except RingLockError:
+            self.broken = True
+            return total
+
+    def _write(self, events: EventArray) -> int:
+        total = len(events)
         skipped = max(0, total - self.capacity)  # only the newest `capacity` can be kept
         events = events[skipped:]
         n = len(events)
-        with self._lock:
+        with self._locked():
             # Reserve before copying: the reader must learn that old events are about to be overwritten
             # before the first byte of them is, or it could return half-overwritten ones.
             written, read = int(self._counters[_WRITE]), int(self._counters[_READ])
@@ -96,17 +143,18 @@ class EventRing:
             self._counters[_READ] = new_read
             self._counters[_DROPPED] += lost
         self._copy_in(start, events)
-        with self._lock:
+        with self._locked():
             self._counters[_WRITE] = start + n
         return lost
 
     def read(self, max_events: int | None = None) -> EventArray:
-        """Everything not read yet (a copy), oldest first, up to max_events."""
-        with self._lock:
+        """Everything not read yet (a copy), oldest first, up to max_events. RingLockError if the writer
+        died holding the lock."""
+        with self._locked():
             written, start = int(self._counters[_WRITE]), int(self._counters[_READ])
         end = written if max_events is None else min(written, start + max_events)
         out = self._copy_out(start, end)
-        with self._lock:
+        with self._locked():
             # The writer may have lapped us while we copied: what it overwrote is not ours to return.
             now_read = int(self._counters[_READ])
             if now_read > start:

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import signal
+import time
+from typing import Any
 
 import numpy as np
 from hypothesis import given, settings
@@ -69,5 +73,33 @@ def test_across_processes_nothing_is_corrupted() -> None:
         # Whatever arrived is exactly what was written at those positions (no torn copies).
         np.testing.assert_array_equal(got, _events(0, 300_000)[got["t"]])
         assert len(got) + ring.stats().dropped == 300_000
+    finally:
+        ring.close()
+
+
+def _hold_the_lock_forever(handle: RingHandle, held: Any) -> None:
+    handle.lock.acquire()
+    held.set()
+    time.sleep(60)
+
+
+def test_a_reader_killed_holding_the_lock_costs_events_not_the_writer_and_renew_recovers() -> None:
+    ring = EventRing.create(1000)
+    try:
+        ctx = mp.get_context("spawn")
+        held = ctx.Event()
+        proc = ctx.Process(target=_hold_the_lock_forever, args=(ring.handle, held))
+        proc.start()
+        assert held.wait(30)
+        os.kill(proc.pid, signal.SIGKILL)  # SIGKILL runs no clean-up: the lock stays held for good
+        proc.join(5)
+        started = time.monotonic()
+        assert ring.write(_events(0, 10)) == 10 and ring.broken  # dropped, and said so ...
+        assert ring.write(_events(10, 10)) == 10  # ... at once from then on
+        assert time.monotonic() - started < 1.0  # the writer (the daemon's event loop) never hangs
+        ring.stats()  # the last known counters, not a hang
+        ring.renew()  # what the worker's restart does
+        assert not ring.broken and ring.write(_events(20, 5)) == 0
+        np.testing.assert_array_equal(ring.read()["t"], np.arange(20, 25))
     finally:
         ring.close()
