@@ -85,6 +85,7 @@ TELEMETRY_LOG_PERIOD_S = 0.1
 HEALTH_LOG_PERIOD_S = 1.0
 VEHICLE_WATCH_PERIOD_S = 0.05
 MAX_TENSION_WEIGHTS = 5.0  # a load cell reading above this many load weights is not believed
+SIM_CABLE_AIR_M_S2 = 0.3
 SIM_CABLE_TRUTH_STALE_S = 1.0  # sim_cable auto: no CBL_* from the vehicle this long, the pendulum takes over
 WORKER_STALL_S = 2.0  # the worker's heartbeat older than this: hung, restart it
 LAUNCH_TIMEOUT_S = 60.0
@@ -161,7 +162,8 @@ class Daemon:
         self._attitudes: deque[tuple[float, FloatArray]] = deque(maxlen=8)  # (autopilot s, roll pitch yaw)
         self._position: tuple[float, FloatArray, FloatArray] | None = None  # (autopilot s, position, velocity)
         self._last_truth_t = -math.inf
-        self.pendulum = TelemetryPendulum(config.cable.length_m)
+        # A breeze on the rendered load (0.3 m/s^2, about what 1 m/s gusts do to a 0.5 kg load in the plant).
+        self.pendulum = TelemetryPendulum(config.cable.length_m, air_m_s2=SIM_CABLE_AIR_M_S2, seed=d.sim_seed)
         self._verdict_sent: tuple[Tier, FlightState] | None = None
         self._worker_policy = RestartPolicy()
         self._worker_restart_at: float | None = None

@@ -7,9 +7,12 @@ the velocity is already smooth, its difference at 10-50 Hz is not). The load is 
 
     n'' = (I - n n^T)(g - a_P) / L - |n'|^2 n - c n'
 
-with g = (0, 0, -9.81) in W (z up), a_P the pivot acceleration, L the cable length and c a small damping for
-the air the real load would meet. The coupling is one way: the swing does not push the vehicle back, as a real
-load would; against the project's own simulated vehicle the plant's coupled cable is used instead.
+with g = (0, 0, -9.81) in W (z up), a_P the pivot acceleration, L the cable length and c a small damping
+for the air the real load would meet; and the air's push on it: a random acceleration (low-passed white
+noise, seeded), for a real load never hangs still, and a cable that does not move gives an event camera
+nothing (the estimator, fed a perfectly still cable, reported angles 15-25 deg off). The coupling is one
+way: the swing does not push the vehicle back, as a real load would; against the project's own simulated
+vehicle the plant's coupled cable is used instead.
 """
 
 from __future__ import annotations
@@ -27,12 +30,15 @@ FloatArray = npt.NDArray[np.float64]
 
 GRAVITY_W = np.array([0.0, 0.0, -9.80665])
 MAX_STEP_S = 0.002  # RK4 substep: a 1.7 m cable's period is 2.6 s, its swing well resolved
+AIR_CORRELATION_S = 1.0
 MAX_GAP_S = 0.5  # a longer silence in the telemetry: hold the swing rather than integrate a guess across it
 
 
 class TelemetryPendulum:
-    def __init__(self, length_m: float, damping_per_s: float = 0.05, accel_time_constant_s: float = 0.05) -> None:
+    def __init__(self, length_m: float, damping_per_s: float = 0.05, accel_time_constant_s: float = 0.05,
+                 air_m_s2: float = 0.0, seed: int = 0) -> None:
         self.length_m, self.damping_per_s, self.tau_s = length_m, damping_per_s, accel_time_constant_s
+        self.air_m_s2, self._rng, self._air = air_m_s2, np.random.default_rng(seed), np.zeros(3)
         self.n = np.array([0.0, 0.0, -1.0])  # hanging
         self.n_dot = np.zeros(3)
         self.accel_W = np.zeros(3)
@@ -48,6 +54,9 @@ class TelemetryPendulum:
                 raw = (v - v0) / dt
                 alpha = 1.0 - math.exp(-dt / self.tau_s)
                 self.accel_W = self.accel_W + alpha * (raw - self.accel_W)
+                if self.air_m_s2 > 0:  # gusts on the load: a first-order process with a 1 s correlation
+                    keep = math.exp(-dt / AIR_CORRELATION_S)
+                    self._air = keep * self._air + math.sqrt(1 - keep**2) * self.air_m_s2 * self._rng.normal(size=3)
                 self._integrate(dt)
             elif dt > MAX_GAP_S:
                 self.accel_W = np.zeros(3)
@@ -74,5 +83,5 @@ class TelemetryPendulum:
         self.n_dot = nd + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
 
     def _accel(self, n: FloatArray, nd: FloatArray) -> FloatArray:
-        f = GRAVITY_W - self.accel_W
+        f = GRAVITY_W - self.accel_W + self._air
         return (f - (f @ n) * n) / self.length_m - (nd @ nd) * n - self.damping_per_s * nd
