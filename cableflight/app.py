@@ -141,6 +141,7 @@ class Daemon:
         self.control = ControlLoop(make_nmpc(config.nmpc.backend, spec_from_config(config)), d.nmpc_deadline_ms / 1e3)
         self.tension_N = d.tension_N if d.tension_N is not None else config.cable.load_mass_kg * GRAVITY
         self.tension_source = "config"
+        self._step_times = (math.nan, math.nan, math.nan)  # the last step's estimate collected, start, end
         self.limits = limits_from_config(config.failsafe)
         self.operator = OperatorServer(Path(operator_socket or d.operator_socket), self._operator)
         self.notifier = notifier or Notifier()
@@ -315,8 +316,13 @@ class Daemon:
         return PoseSample(round(t_s * 1e6), _triple(position), _triple(att), _triple(n))
 
     def _on_sent(self, target: AttitudeTarget, sent_s: float) -> None:
-        e2e = sent_s - target.source_event_s
-        self.flightlog.write("sent", e2e_ms=1000 * e2e if math.isfinite(e2e) else None)
+        """The target is on the wire: its latency from the newest event, and where the time went (newest wins,
+        so the last step's times are this target's)."""
+        collected, step, solved = self._step_times
+        stages = {"to_estimate": collected - target.source_event_s, "to_step": step - collected,
+                  "step": solved - step, "to_wire": sent_s - solved}
+        self.flightlog.write("sent", e2e_ms=_ms(sent_s - target.source_event_s),
+                             **{f"{k}_ms": _ms(v) for k, v in stages.items()})
 
     # ----------------------------------------------------------------- estimates
     async def _collect_estimates(self) -> None:
@@ -350,23 +356,22 @@ class Daemon:
         """Step on each fresh estimate, but no more often than targets may be sent (a solve whose answer
         would be replaced before it goes out is wasted CPU), and at least every 1/min_control_hz.
 
-        An estimate that comes too soon after the last step is passed over, not waited out: sleeping to the
-        interval's end would step on an estimate up to one update period old (3 ms at the median, measured),
-        while the next estimate arrives about when the interval is up. Half an update period of slack keeps
-        the steps on the estimates' phase; the sender's token bucket holds the average rate."""
+        The sender's token bucket decides: an estimate whose answer would wait for a token longer than half
+        an update period is passed over, not waited out (sleeping would step on an estimate up to one update
+        period old, 3 ms at the median, measured), and the next estimate comes about when the token does. A
+        step on a token that is nearly there sends at once: the token accrues during the solve. Stepping on
+        a clock of its own instead left solved targets waiting for the bucket (2-3 ms median, 8 ms p99)."""
         period = 1.0 / self.config.daemon.min_control_hz
-        min_interval = 1.0 / self.config.mavlink.max_rate_hz
         slack = 0.5 * self.config.estimator.update_period_ms / 1000
-        last = -math.inf
+        sender = self.ap.sender
         while True:
             try:
                 async with asyncio.timeout(period):
                     await self.estimates.get()
-                if time.monotonic() - last < min_interval - slack:
+                if sender.wait_s() > slack:
                     continue  # the next estimate will be the one
             except TimeoutError:
                 pass  # no fresh estimate: step anyway (the failsafe tiers decide what the cable state is)
-            last = time.monotonic()
             await self._control_step()
 
     def _vehicle_state(self) -> FloatArray | None:
@@ -382,9 +387,10 @@ class Daemon:
             return
         view = self.cable
         cable = None
-        newest_event_s = math.nan
-        if view.latest is not None and time.monotonic() - view.latest_s <= self.limits.no_swing_feedback_after_s:
-            e = view.latest.estimate
+        newest_event_s = collected_s = math.nan
+        step_s = time.monotonic()
+        if view.latest is not None and step_s - view.latest_s <= self.limits.no_swing_feedback_after_s:
+            e, collected_s = view.latest.estimate, view.latest_s
             cable = np.array([e.phi_L, e.theta_L, e.phi_L_dot, e.theta_L_dot])
             newest_event_s = self.intake.arrival_s(view.latest.newest_event_t_us)
         mode, yaw = self.control_mode, self.target_yaw
@@ -398,6 +404,7 @@ class Daemon:
         out = await asyncio.to_thread(self.control.step, time.monotonic(), x, cable, mode, target, yaw, tension)
         if not may_stream(self.state, self.vehicle):
             return  # the state changed during the solve: this answer goes nowhere
+        self._step_times = (collected_s, step_s, time.monotonic())
         roll, pitch, yaw_target, climb = (float(v) for v in out.u)
         self.ap.stream(AttitudeTarget(roll, pitch, yaw_target, climb, source_event_s=newest_event_s))
         self._after_step(x, out, mode, target)
@@ -739,3 +746,7 @@ def _triple(v: FloatArray) -> tuple[float, float, float]:
 
 class _StopRequested(Exception):  # noqa: N818 (a signal, not an error)
     """Raised inside the TaskGroup to cancel every task when the daemon is asked to stop."""
+
+
+def _ms(seconds: float) -> float | None:
+    return round(1000 * seconds, 3) if math.isfinite(seconds) else None

@@ -96,6 +96,10 @@ class AttitudeTargetSender:
         self._pending = (target, now)
         self._wake.set()
 
+    def wait_s(self) -> float:
+        """How long until a target submitted now could go out (0: at once)."""
+        return max(0.0, (1.0 - self._refill()) * self.min_interval_s)
+
     def _refill(self) -> float:
         now = time.monotonic()
         self._tokens = min(BURST_TOKENS, self._tokens + (now - self._tokens_at) / self.min_interval_s)

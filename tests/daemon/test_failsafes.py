@@ -22,6 +22,7 @@ def _verdict_tiers(tmp: Path) -> list[object]:
 def test_a_camera_unplugged_steps_down_the_tiers_to_hold_and_brake(tmp_path: Path) -> None:
     async def body(f: Flight) -> None:
         await f.state(FlightState.ACTIVE, 40.0)
+        await f.until(lambda: f.daemon.ap.sender.sent > 10, 10.0, "streaming on the estimates")
         source = f.daemon.source
         assert isinstance(source, SimCameraFeed)
         source.unplug(6.0)

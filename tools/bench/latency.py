@@ -45,6 +45,7 @@ from cableflight.sim.dry_run import DEFAULT_HOME, dry_run_config  # noqa: E402
 from cableflight.sim.recording import config_toml  # noqa: E402
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+STAGES = ("to_estimate", "to_step", "step", "to_wire")
 
 
 @dataclass
@@ -53,7 +54,9 @@ class SceneResult:
     events_per_s: float
     targets_per_s: float
     e2e_ms: np.ndarray
-    to_estimate_ms: np.ndarray  # newest event's arrival -> its estimate in the daemon (the worker and its queue)
+    # Where the time went, per target (the daemon's own "sent" records): the newest event's arrival -> its
+    # estimate collected (the worker, its queue), -> the step's start, the step (NMPC in its thread), -> wire.
+    stages_ms: dict[str, np.ndarray]
     daemon_cores: float
     worker_cores: float
 
@@ -158,24 +161,27 @@ def run_scene(scene: str, recording: Path, window_s: float, keep: Path | None = 
     sent = [r for r in records if r["kind"] == "sent" and t0 <= float(r["t_s"]) <= t1]
     timed = [r for r in sent if r["e2e_ms"] is not None]
     e2e = np.array([float(r["e2e_ms"]) for r in timed])
-    # The estimate a target used is the newest collected before it went out: the rest of e2e is the worker's.
-    collected = np.array([float(r["t_s"]) for r in records if r["kind"] == "estimate"])
-    sent_s = np.array([float(r["t_s"]) for r in timed])
-    used = collected[np.maximum(np.searchsorted(collected, sent_s) - 1, 0)]
+    stages = {k: np.array([float(r[f"{k}_ms"]) for r in timed if r.get(f"{k}_ms") is not None])
+              for k in STAGES}
     span = t1 - t0
-    return SceneResult(scene, rate, len(sent) / span, e2e, e2e - 1000 * (sent_s - used), cpu / span, wcpu / span)
+    return SceneResult(scene, rate, len(sent) / span, e2e, stages, cpu / span, wcpu / span)
+
+
+def _stages(r: SceneResult) -> str:
+    parts = [f"{np.percentile(v, 50):.1f} / {np.percentile(v, 99):.1f}" if len(v) else "-"
+             for v in (r.stages_ms[k] for k in STAGES)]
+    return ", ".join(parts) + " ms"
 
 
 def _table(results: list[SceneResult]) -> str:
-    rows = ["| scene | events/s | targets/s | e2e p50 | p90 | p99 | max | of it, to the estimate p50 / p99 "
-            "| daemon CPU (main + estimator) |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| scene | events/s | targets/s | e2e p50 | p90 | p99 | max | p50 / p99: to the estimate, to the step, "
+            "step, to the wire | daemon CPU (main + estimator) |", "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         p50, p90, p99 = np.percentile(r.e2e_ms, [50, 90, 99]) if len(r.e2e_ms) else (np.nan,) * 3
         top = r.e2e_ms.max() if len(r.e2e_ms) else np.nan
         rows.append(f"| {r.scene} | {r.events_per_s / 1e6:.2f} M | {r.targets_per_s:.0f} | {p50:.1f} ms | "
-                    f"{p90:.1f} ms | {p99:.1f} ms | {top:.1f} ms | {np.percentile(r.to_estimate_ms, 50):.1f} / "
-                    f"{np.percentile(r.to_estimate_ms, 99):.1f} ms | {r.daemon_cores + r.worker_cores:.2f} cores "
-                    f"({r.daemon_cores:.2f} + {r.worker_cores:.2f}) |")
+                    f"{p90:.1f} ms | {p99:.1f} ms | {top:.1f} ms | {_stages(r)} | "
+                    f"{r.daemon_cores + r.worker_cores:.2f} cores ({r.daemon_cores:.2f} + {r.worker_cores:.2f}) |")
     if len(results) == 2 and all(len(r.e2e_ms) for r in results):
         ratio = np.percentile(results[1].e2e_ms, 99) / np.percentile(results[0].e2e_ms, 99)
         rows.append(f"\n{results[1].scene} / {results[0].scene} p99 latency: {ratio:.2f}x")
