@@ -250,7 +250,9 @@ class Daemon:
         from cableflight.events.recorder import Recorder
 
         cam = self.config.camera
-        return Recorder(self.state_dir / "recordings", cam.width, cam.height, self.config.daemon.record_max_mb << 20)
+        d = self.config.daemon
+        return Recorder(self.state_dir / "recordings", cam.width, cam.height, d.record_max_mb << 20,
+                        keep_bytes=d.record_keep_mb << 20)
 
     # ----------------------------------------------------------------- telemetry side effects
     def _on_message(self, msg: Any) -> None:

@@ -307,6 +307,7 @@ class DaemonConfig(_Section):
     max_guid_timeout_s: float = Field(default=3.0, gt=0.0)
     record_events: bool = False
     record_max_mb: int = Field(default=512, ge=1)
+    record_keep_mb: int = Field(default=16384, ge=1)
     log_max_mb: int = Field(default=64, ge=1)
     log_keep_mb: int = Field(default=2048, ge=1)
     sim_cable: Literal["auto", "vehicle", "pendulum"] = "auto"

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+from cableflight.retention import free_name, prune_oldest
+
 __all__ = ["FlightLog", "LogContents", "read_flight_log"]
 
 
@@ -46,22 +48,11 @@ class FlightLog:
         if self._file is not None:
             self._close_file()
         self._index += 1
-        while self.path.exists():  # a restart within the second: never append to a file a kill may have cut
-            self._index += 1
+        _, self._index = free_name(lambda i: self.directory / f"flight-{self._stamp}-{i:03d}.jsonl", self._index)
         self._file = self.path.open("x", encoding="utf-8", buffering=1 << 16)
         self._bytes = 0
-        self._prune()
-
-    def _prune(self) -> None:
-        if self.keep_bytes is None:
-            return
-        files = sorted(self.directory.glob("flight-*.jsonl"), key=lambda f: f.stat().st_mtime)
-        total = sum(f.stat().st_size for f in files)
-        for old in files:
-            if total <= self.keep_bytes or old == self.path:
-                break
-            total -= old.stat().st_size
-            old.unlink(missing_ok=True)
+        if self.keep_bytes is not None:
+            prune_oldest(self.directory, "flight-*.jsonl", self.keep_bytes, {self.path})
 
     def write(self, kind: str, **fields: Any) -> None:
         """One record; `t_s` (the log's clock) and `kind` are added. NaN and inf are written as null."""

@@ -2,7 +2,8 @@
 
 Files go to `directory` as `rec-<UTC start>-<n>.aedat4` with a matching `rec-<UTC start>-<n>.attitude.csv`
 (`t_s,roll_rad,pitch_rad,yaw_rad`, B in W, camera time), the form `cableflight estimate --attitude` reads,
-so any part of a flight replays offline. Packets are handed to the kernel as they are written, so a crash
+so any part of a flight replays offline. A start never overwrites an earlier one's files; with keep_bytes
+the oldest recordings go once all of them pass it. Packets are handed to the kernel as they are written, so a crash
 loses at most the packet being formed.
 """
 
@@ -14,15 +15,16 @@ from typing import IO
 
 from cableflight.events.formats.aedat4 import LZ4, Aedat4Writer
 from cableflight.events.types import EventArray
+from cableflight.retention import free_name, prune_oldest
 
 __all__ = ["Recorder"]
 
 
 class Recorder:
     def __init__(self, directory: Path, width: int, height: int, max_bytes: int = 512 << 20,
-                 source: str = "DAVIS346") -> None:
+                 source: str = "DAVIS346", keep_bytes: int | None = None) -> None:
         self.directory, self.width, self.height = directory, width, height
-        self.max_bytes, self.source = max_bytes, source
+        self.max_bytes, self.source, self.keep_bytes = max_bytes, source, keep_bytes
         directory.mkdir(parents=True, exist_ok=True)
         self._stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         self._index = 0
@@ -34,14 +36,18 @@ class Recorder:
 
     def _open_next(self) -> None:
         self._close_files()
-        self._index += 1
-        base = self.directory / f"rec-{self._stamp}-{self._index:03d}"
-        self._events_fh = base.with_suffix(".aedat4").open("wb")
+        base, self._index = free_name(lambda i: self.directory / f"rec-{self._stamp}-{i:03d}.aedat4",
+                                      self._index + 1)
+        base = base.with_suffix("")
+        self._events_fh = base.with_suffix(".aedat4").open("xb")
         self._writer = Aedat4Writer(self._events_fh, self.width, self.height, self.source, LZ4)
         # Long-lived handles owned by the recorder and closed by it (a context manager cannot span calls).
         self._attitude_fh = Path(f"{base}.attitude.csv").open("w", encoding="ascii")  # noqa: SIM115
         self._attitude_fh.write("t_s,roll_rad,pitch_rad,yaw_rad\n")
         self.files.append(base.with_suffix(".aedat4"))
+        if self.keep_bytes is not None:
+            prune_oldest(self.directory, "rec-*", self.keep_bytes, {base.with_suffix(".aedat4"),
+                                                                    Path(f"{base}.attitude.csv")})
 
     def events(self, events: EventArray) -> None:
         """Append a batch (one AEDAT 4.0 packet); a new file once this one passes max_bytes."""

@@ -68,3 +68,22 @@ def test_record_without_a_camera_is_one_line(capsys: pytest.CaptureFixture[str],
     assert main(["record", "--duration", "1", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("cableflight: error:") and ("DAVIS" in err or "libusb" in err) and "\n" not in err
+
+
+def test_a_second_start_never_overwrites_and_old_recordings_go_past_the_budget(tmp_path: Path) -> None:
+    first = Recorder(tmp_path, 346, 260)
+    first.events(_events(5_000))
+    first.close()
+    second = Recorder(tmp_path, 346, 260)  # the same second: the same stamp
+    second.events(_events(5_000, 1_000_000))
+    second.close()
+    assert first.files[0] != second.files[0]
+    np.testing.assert_array_equal(read_events(first.files[0]).events, _events(5_000))  # intact
+    rec = Recorder(tmp_path / "budget", 346, 260, max_bytes=50_000, keep_bytes=120_000)
+    for k in range(30):
+        rec.events(_events(10_000, k * 20_000))
+    rec.close()
+    kept = sorted((tmp_path / "budget").glob("rec-*.aedat4"))
+    total = sum(f.stat().st_size for f in (tmp_path / "budget").glob("rec-*"))
+    assert len(kept) < len(rec.files) and rec.files[-1] in kept  # the oldest went, never the newest
+    assert total <= 120_000 + 2 * 60_000  # the budget, give or take the file being written
