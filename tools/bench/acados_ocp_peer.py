@@ -15,7 +15,7 @@ import numpy as np
 from acados.acados_template import AcadosModel, AcadosOcp, AcadosOcpSolver
 from nmpc import CABLE_START_DEG, CONTROL_PERIOD_S, STEP_M, spec_for
 
-from cableflight.control.model import NU, NX, continuous_dynamics
+from cableflight.control.model import IU_YAW, NU, NX, continuous_dynamics
 from cableflight.control.nmpc import NmpcResult
 from cableflight.control.ocp import Ocp, OcpSpec
 from cableflight.sim.closed_loop import ClosedLoop, Waypoint
@@ -95,9 +95,14 @@ class AcadosNmpc:
         u_ref = self.ocp.input_reference(refs, tension_N)
         s.set(0, "lbx", x_init)
         s.set(0, "ubx", x_init)
+        yaw_low, yaw_high = self.ocp.yaw_input_band(refs, tension_N)  # the same yaw band as our back-ends
+        low, high = np.asarray(self.ocp.spec.input_min), np.asarray(self.ocp.spec.input_max)
         for k in range(N):
             s.set(k, "yref", np.concatenate([refs[k], u_ref[k]]))
             s.set(k, "p", np.array([tension_N]))
+            low[IU_YAW], high[IU_YAW] = yaw_low[k], yaw_high[k]
+            s.constraints_set(k, "lbu", low)
+            s.constraints_set(k, "ubu", high)
         s.set(N, "yref", refs[N])
         s.set(N, "p", np.array([tension_N]))
         status = s.solve()
