@@ -128,6 +128,8 @@ class CableEstimator:
         self.history = DetectionHistory(est.bezier_points)
         self._misses = 0
         self._last: tuple[float, float] | None = None
+        # The end last seen by a mixed-polarity detection: where a cable that has stopped still is.
+        self._last_seen: tuple[float, float] | None = None
         self._line: CableLine | None = None
         self._tentative: list[tuple[float, float]] = []
         self.last_measurement: CableMeasurement | None = None
@@ -171,9 +173,15 @@ class CableEstimator:
         found = select_cable(
             cloud, labels, self.config.estimator, self._attach_h, predicted, self.spec.width, self.spec.height
         )
+        tracked = False
         if found is None and self._line is not None and predicted is not None:
-            found = track_cable(self.window.all_voxels(), self._line, predicted, self.config.estimator,
+            # A cable that has stopped (a turning point, a still hover) is where it was last seen. The Bezier's
+            # value now would extrapolate its last velocity, and fed back as the next measurement it drifted
+            # along the line: 15-25 deg in theta_L over a still second in the dry run.
+            held = self._last_seen if self._last_seen is not None else predicted
+            found = track_cable(self.window.all_voxels(), self._line, held, self.config.estimator,
                                 self._attach_h)
+            tracked = True
         if found is not None and predicted is None and not self._confirmed(found):
             found = None
         if found is None:
@@ -183,6 +191,8 @@ class CableEstimator:
         self._line = line
         self._misses = 0
         self._last = (float(end[0]), float(end[1]))  # until the Bezier gives a smoother prediction
+        if not tracked:
+            self._last_seen = self._last
         u, v = self._load_centre(end, line)
         t_us = self._end_time(found.cloud, members, line, end)
         self.last_measurement = CableMeasurement(

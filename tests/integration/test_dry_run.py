@@ -31,6 +31,10 @@ def test_the_dry_run_flies_a_short_mission_and_reports_it(tmp_path: Path) -> Non
     assert summary["waypoints_reached"] == 1  # the hop east (the take-off point is the launch's)
     assert summary["max_swing_deg"] < 25.0  # a 4 m hop in gusts; the failsafe would hold at 30
     assert summary["latency_p99_ms"] < 100.0 and summary["targets_sent"] > 100
+    # The real estimator on the rendered cable. theta_L is its weak axis: where the cable hangs nearly
+    # still, tracking it at the Bezier's extrapolation let it drift (6.0 and 7.7 deg RMSE on this hop;
+    # held where last seen, 1.9-2.1).
+    assert summary["rmse_deg"]["phi_L"] < 1.0 and summary["rmse_deg"]["theta_L"] < 3.5, summary["rmse_deg"]
     for plot in ("trajectory", "cable", "commands", "latency", "states"):
         assert (out / "report" / f"{plot}.png").stat().st_size > 10_000
 
