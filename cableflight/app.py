@@ -140,7 +140,6 @@ class Daemon:
         self.source: EventSource = make_source(config, self.intake, self.camera)
         self.control = ControlLoop(make_nmpc(config.nmpc.backend, spec_from_config(config)), d.nmpc_deadline_ms / 1e3)
         self.tension_N = d.tension_N if d.tension_N is not None else config.cable.load_mass_kg * GRAVITY
-        self.tension_source = "config"
         self._step_times = (math.nan, math.nan, math.nan)  # the last step's estimate collected, start, end
         self.limits = limits_from_config(config.failsafe)
         self.operator = OperatorServer(Path(operator_socket or d.operator_socket), self._operator)
@@ -284,7 +283,7 @@ class Daemon:
         """auto: the vehicle's own cable while it publishes one (the project's simulated copter), else the
         pendulum (ArduPilot SITL flies no load)."""
         mode = self.config.daemon.sim_cable
-        return mode == "pendulum" or (mode == "auto" and not t_s - self._last_truth_t < SIM_CABLE_TRUTH_STALE_S)
+        return mode == "pendulum" or (mode == "auto" and t_s - self._last_truth_t >= SIM_CABLE_TRUTH_STALE_S)
 
     def _render_cable(self, t_s: float, state: tuple[float, float, float, float], source: str) -> None:
         """The simulated camera renders this cable state; it is the flight's truth, and logged as such."""
@@ -398,24 +397,25 @@ class Daemon:
         mode, yaw = self.control_mode, self.target_yaw
         start = self.leg_start_m if self.leg_start_m is not None else x[:3]
         target = lead_point(start, self.target_m, x[:3], self.config.daemon.max_lead_m)
+        tension, tension_from = self._tension()
         if self._warm_up_pending:
             self._warm_up_pending = False
-            solve_s = await asyncio.to_thread(self.control.warm_up, x, target, yaw, self._tension()[0])
+            solve_s = await asyncio.to_thread(self.control.warm_up, x, target, yaw, tension)
             log.info("nmpc_warmed_up", last_solve_ms=round(1000 * solve_s, 2))
-        tension, self.tension_source = self._tension()
         out = await asyncio.to_thread(self.control.step, time.monotonic(), x, cable, mode, target, yaw, tension)
         if not may_stream(self.state, self.vehicle):
             return  # the state changed during the solve: this answer goes nowhere
         self._step_times = (collected_s, step_s, time.monotonic())
         roll, pitch, yaw_target, climb = (float(v) for v in out.u)
         self.ap.stream(AttitudeTarget(roll, pitch, yaw_target, climb, source_event_s=newest_event_s))
-        self._after_step(x, out, mode, target)
+        self._after_step(x, out, mode, target, (tension, tension_from))
 
-    def _after_step(self, x: FloatArray, out: ControlOutput, mode: Action, steer: FloatArray) -> None:
+    def _after_step(self, x: FloatArray, out: ControlOutput, mode: Action, steer: FloatArray,
+                    tension: tuple[float, str]) -> None:
         self.flightlog.write("command", u=out.u, source=out.source, status=out.status, mode=mode.value,
                              solve_ms=1000 * out.solve_time_s, cable_used=out.cable_used,
                              failures=out.failures_in_row, target=self.target_m, steer=steer,
-                             tension_N=self._tension()[0], tension_from=self.tension_source)
+                             tension_N=tension[0], tension_from=tension[1])
         self.predicted_load_in_fence = self._load_in_fence(out.predicted_states)
         if out.failures_in_row >= self.limits.max_nmpc_failures or not self.predicted_load_in_fence:
             self._check_health(time.monotonic())  # act on this step, not at the next health tick

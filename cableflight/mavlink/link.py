@@ -123,9 +123,7 @@ class MavLink:
             except OSError:
                 written = False  # the writer task meets the error too, and the link reconnects
             if written:
-                self.stats["sent"] += 1
-                if on_written is not None:
-                    on_written(time.monotonic())
+                self._written(on_written)
                 return
         if self._queue.full():
             self._queue.get_nowait()
@@ -211,9 +209,12 @@ class MavLink:
         while True:
             frame, on_written = await self._queue.get()
             await transport.write(frame)
-            self.stats["sent"] += 1
-            if on_written is not None:
-                on_written(time.monotonic())
+            self._written(on_written)
+
+    def _written(self, on_written: Callable[[float], None] | None) -> None:
+        self.stats["sent"] += 1
+        if on_written is not None:
+            on_written(time.monotonic())
 
     async def _heartbeat(self) -> None:
         while True:

@@ -30,6 +30,7 @@ from cableflight.mission.plan import (
     NAV_LAND,
     NAV_TAKEOFF,
     NAV_WAYPOINT,
+    Fence,
     Mission,
     MissionItem,
 )
@@ -60,6 +61,16 @@ def square_mission(home: tuple[float, float, float] = DEFAULT_HOME, side_m: floa
     return Mission(home, tuple(items))
 
 
+def leg_mission(east_m: float = 25.0, height_m: float = 4.0, fence: Fence | None = None,
+                home: tuple[float, float, float] = DEFAULT_HOME) -> Mission:
+    """Take off, one leg east, land: a flight that stays ACTIVE for a while (tests, benchmarks)."""
+    lat, lon, _ = geodetic_from_enu(np.array([east_m, 0.0, 0.0]), home)
+    items = (MissionItem(1, FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, z=height_m),
+             MissionItem(2, FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, x=float(lat), y=float(lon), z=height_m),
+             MissionItem(3, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND))
+    return Mission(home, items, fence or Fence())
+
+
 def dry_run_config() -> Config:
     """The built-in configuration of a dry run: the camera, cable and estimator of the indoor scene, whose
     accuracy the estimator's benchmark measures (a 1.7 m cable with a 4 cm load), on the default vehicle."""
@@ -76,10 +87,29 @@ def dry_run_config() -> Config:
                   daemon=daemon)
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def start_sitl(port: int, home: tuple[float, float, float], config_file: Path, log_path: Path,
+               extra_args: tuple[str, ...] = ()) -> subprocess.Popen[bytes]:
+    """`cableflight sitl` as its own process, returned once it listens on the port (its output to log_path)."""
+    home_arg = ",".join(f"{v:.7f}" for v in home)
+    cmd = [sys.executable, "-m", "cableflight", "--log-level", "warning", "sitl", "--port", str(port),
+           "--home", home_arg, "--config", str(config_file), *extra_args]
+    with log_path.open("wb") as log_file:  # the child keeps its own descriptor
+        proc = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + SITL_START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise CableflightError(f"the simulated vehicle exited at start (see {log_path})")
+        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return proc
+        time.sleep(0.1)
+    proc.kill()
+    raise CableflightError(f"the simulated vehicle did not listen on port {port} in {SITL_START_TIMEOUT_S:g} s")
 
 
 class DryRun:
@@ -90,14 +120,15 @@ class DryRun:
         daemon_cfg = config.daemon.model_copy(update={"source": "sim", "state_dir": str(out)})
         self.config = config.model_copy(update={"daemon": daemon_cfg})
         self.mission, self.out, self.timeout_s, self.sitl_args = mission, out, timeout_s, sitl_args
-        self.port = _free_port()
+        self.port = free_port()
         self.daemon: Daemon | None = None
 
     def run(self) -> dict[str, Any]:
         self.out.mkdir(parents=True, exist_ok=True)
         (self.out / "config.toml").write_text(config_toml(self.config), encoding="utf-8")
         write_plan(self.mission, self.out / "mission.plan")
-        sitl = self._start_sitl()
+        sitl = start_sitl(self.port, self.mission.home, self.out / "config.toml", self.out / "sitl.log",
+                          self.sitl_args)
         try:
             final = asyncio.run(self._fly())
         finally:
@@ -109,23 +140,6 @@ class DryRun:
         summary = write_report(self.out / "logs", self.out / "report")
         summary["final_state"] = final.value
         return summary
-
-    def _start_sitl(self) -> subprocess.Popen[bytes]:
-        home = ",".join(f"{v:.7f}" for v in self.mission.home)
-        cmd = [sys.executable, "-m", "cableflight", "--log-level", "warning", "sitl", "--port", str(self.port),
-               "--home", home, "--config", str(self.out / "config.toml"), *self.sitl_args]
-        log_file = (self.out / "sitl.log").open("wb")
-        proc = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + SITL_START_TIMEOUT_S
-        while time.monotonic() < deadline:
-            if proc.poll() is not None:
-                raise CableflightError(f"the simulated vehicle exited at start (see {self.out / 'sitl.log'})")
-            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", self.port), timeout=0.2):
-                return proc
-            time.sleep(0.1)
-        proc.kill()
-        raise CableflightError(f"the simulated vehicle did not listen on port {self.port} "
-                               f"in {SITL_START_TIMEOUT_S:g} s")
 
     async def _fly(self) -> FlightState:
         daemon = Daemon(self.config, self.mission, connect=f"tcp:127.0.0.1:{self.port}", auto_start=True,

@@ -15,37 +15,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from cableflight.app import Daemon
 from cableflight.config import Config
 from cableflight.flightlog import read_flight_log
-from cableflight.mission.geodesy import geodetic_from_enu
 from cableflight.mission.plan import (
-    FRAME_GLOBAL_RELATIVE_ALT,
-    NAV_LAND,
-    NAV_TAKEOFF,
-    NAV_WAYPOINT,
-    Fence,
     Mission,
-    MissionItem,
 )
 from cableflight.mission.states import FlightState
-from cableflight.sim.dry_run import DEFAULT_HOME, dry_run_config
+from cableflight.sim.dry_run import dry_run_config, leg_mission
 from cableflight.sim.plant import Plant, PlantState, plant_params_from_config
 from cableflight.sim.sitl_server import SitlServer
 from cableflight.sim.vehicle import SimulatedCopter
 
 FLIGHT_TIMEOUT_S = 120.0
-
-
-def leg_mission(east_m: float = 25.0, height_m: float = 4.0, fence: Fence | None = None) -> Mission:
-    """Take off, one long leg east (the flight stays ACTIVE while faults go in), land."""
-    lat, lon, _ = geodetic_from_enu(np.array([east_m, 0.0, 0.0]), DEFAULT_HOME)
-    items = (MissionItem(1, FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, z=height_m),
-             MissionItem(2, FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, x=float(lat), y=float(lon), z=height_m),
-             MissionItem(3, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND))
-    return Mission(DEFAULT_HOME, items, fence or Fence())
 
 
 @dataclass
@@ -94,11 +76,16 @@ def flight_config(**failsafe: Any) -> Config:
     return config.model_copy(update={"failsafe": config.failsafe.model_copy(update=failsafe)}) if failsafe else config
 
 
+def simulated_copter(config: Config, home: tuple[float, float, float], seed: int) -> SimulatedCopter:
+    """The simulated ArduCopter carrying config's cable, in a 1 m/s breeze with 0.7 m/s gusts, on the ground."""
+    params = plant_params_from_config(config, (1.0, 0.0, 0.0), 0.7, hover_learns_load=True)
+    return SimulatedCopter(Plant(params, PlantState.at_rest([0.0, 0.0, 0.0]), seed=seed), home, seed=seed,
+                           position_ready_after_s=0.5)
+
+
 @contextlib.asynccontextmanager
 async def flight(tmp: Path, config: Config, mission: Mission, auto_start: bool = True) -> AsyncIterator[Flight]:
-    params = plant_params_from_config(config, (1.0, 0.0, 0.0), 0.7, hover_learns_load=True)
-    vehicle = SimulatedCopter(Plant(params, PlantState.at_rest([0.0, 0.0, 0.0]), seed=3), mission.home, seed=3,
-                              position_ready_after_s=0.5)
+    vehicle = simulated_copter(config, mission.home, seed=3)
     server = SitlServer(vehicle, port=0)
     async with asyncio.TaskGroup() as tg:
         server_task = tg.create_task(server.run())

@@ -12,7 +12,8 @@ from cableflight.mavlink.ardupilot import CopterMode
 from cableflight.mission.plan import Fence
 from cableflight.mission.states import FlightState
 from cableflight.runtime.sources import SimCameraFeed
-from tests.daemon.conftest import Flight, flight_config, fly, leg_mission, records
+from cableflight.sim.dry_run import leg_mission
+from tests.daemon.conftest import Flight, flight_config, fly, records
 
 
 def _verdict_tiers(tmp: Path) -> list[object]:

@@ -12,7 +12,7 @@ import numpy as np
 
 from cableflight.flightlog import read_flight_log
 from cableflight.mission.files import write_plan
-from tests.daemon.conftest import leg_mission
+from cableflight.sim.dry_run import leg_mission
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -25,12 +25,10 @@ import pytest
 from cableflight.flightlog import read_flight_log
 from cableflight.mavlink.ardupilot import CopterMode
 from cableflight.mission.files import write_plan
-from cableflight.sim.dry_run import dry_run_config
-from cableflight.sim.plant import Plant, PlantState, plant_params_from_config
+from cableflight.sim.dry_run import dry_run_config, leg_mission
 from cableflight.sim.recording import config_toml
 from cableflight.sim.sitl_server import SitlServer
-from cableflight.sim.vehicle import SimulatedCopter
-from tests.daemon.conftest import leg_mission
+from tests.daemon.conftest import simulated_copter
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,11 +37,7 @@ class Vehicle:
     """The simulated copter served on a thread, with the wall-clock time of each message it received."""
 
     def __init__(self) -> None:
-        config = dry_run_config()
-        mission = leg_mission(east_m=25.0, height_m=3.0)
-        params = plant_params_from_config(config, (1.0, 0.0, 0.0), 0.7, hover_learns_load=True)
-        self.copter = SimulatedCopter(Plant(params, PlantState.at_rest([0.0, 0.0, 0.0]), seed=5), mission.home,
-                                      seed=5, position_ready_after_s=0.5)
+        self.copter = simulated_copter(dry_run_config(), leg_mission(east_m=25.0, height_m=3.0).home, seed=5)
         self.received: list[tuple[float, str]] = []
         receive = self.copter.receive
 

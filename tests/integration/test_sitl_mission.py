@@ -9,17 +9,13 @@ import sys
 import time
 from pathlib import Path
 
+from cableflight.sim.dry_run import free_port
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def test_a_whole_mission_at_speedup_10_in_under_a_minute(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     sitl = subprocess.Popen([sys.executable, "-m", "cableflight", "--log-level", "warning", "sitl", "--port", str(port),
                              "--speedup", "10", "--home", "37.9755,23.7830,150"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=ROOT)

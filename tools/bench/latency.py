@@ -22,11 +22,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import asyncio  # noqa: E402
 import contextlib  # noqa: E402
-import socket  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+from collections.abc import Iterator  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -37,11 +37,9 @@ from cableflight.app import Daemon  # noqa: E402
 from cableflight.config import Config, load_config  # noqa: E402
 from cableflight.control.compiled import default_cache_dir  # noqa: E402
 from cableflight.flightlog import read_flight_log  # noqa: E402
-from cableflight.mission.geodesy import geodetic_from_enu  # noqa: E402
-from cableflight.mission.plan import FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, NAV_WAYPOINT, Fence, Mission, MissionItem  # noqa: E402
 from cableflight.mission.states import FlightState  # noqa: E402
 from cableflight.runtime.sources import ReplayFeed  # noqa: E402
-from cableflight.sim.dry_run import DEFAULT_HOME, dry_run_config  # noqa: E402
+from cableflight.sim.dry_run import DEFAULT_HOME, dry_run_config, free_port, leg_mission, start_sitl  # noqa: E402
 from cableflight.sim.recording import config_toml  # noqa: E402
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -80,39 +78,16 @@ def _config(recording: Path, state_dir: Path) -> Config:
                                    "estimator": scene.estimator, "daemon": daemon})
 
 
-def _long_leg() -> Mission:
-    """Take off to 2 m and head 40 m east: the daemon streams for the whole benchmark window."""
-    lat, lon, _ = geodetic_from_enu(np.array([40.0, 0.0, 0.0]), DEFAULT_HOME)
-    items = (MissionItem(1, FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, z=2.0),
-             MissionItem(2, FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, x=float(lat), y=float(lon), z=2.0))
-    return Mission(DEFAULT_HOME, items, Fence())
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
 
 
 @contextlib.contextmanager
-def _vehicle(config_file: Path, port: int):  # type: ignore[no-untyped-def]
-    home = ",".join(f"{v:.7f}" for v in DEFAULT_HOME)
-    proc = subprocess.Popen([sys.executable, "-m", "cableflight", "--log-level", "warning", "sitl", "--port", str(port),
-                             "--home", home, "--config", str(config_file), "--wind", "1.0", "--gust", "0.7"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+def _vehicle(config_file: Path, port: int) -> Iterator[subprocess.Popen[bytes]]:
+    gusts = ("--wind", "1.0", "--gust", "0.7")  # as the dry run: a still cable gives no events
+    proc = start_sitl(port, DEFAULT_HOME, config_file, config_file.with_name("sitl.log"), gusts)
     try:
-        deadline = time.monotonic() + 20
-        while True:
-            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                break
-            if time.monotonic() > deadline or proc.poll() is not None:
-                raise SystemExit("the simulated vehicle did not start")
-            time.sleep(0.1)
         yield proc
     finally:
         proc.terminate()
@@ -120,7 +95,7 @@ def _vehicle(config_file: Path, port: int):  # type: ignore[no-untyped-def]
             proc.wait(5)
 
 
-async def _measure(daemon: Daemon, window_s: float) -> tuple[float, float, float, float, float, int]:
+async def _measure(daemon: Daemon, window_s: float) -> tuple[float, float, float, float, float]:
     """Wait for streaming, then measure over the window (or until the recording ends)."""
     async with asyncio.timeout(90):
         while daemon.state is not FlightState.ACTIVE:
@@ -133,7 +108,7 @@ async def _measure(daemon: Daemon, window_s: float) -> tuple[float, float, float
     while time.monotonic() - t0 < window_s and not replay.done.is_set():
         await asyncio.sleep(0.05)
     t1, cpu1, wcpu1, ev1 = time.monotonic(), time.process_time(), _cpu_s(worker_pid), replay.delivered
-    return t0, t1, cpu1 - cpu0, wcpu1 - wcpu0, (ev1 - ev0) / (t1 - t0), daemon.ap.sender.sent
+    return t0, t1, cpu1 - cpu0, wcpu1 - wcpu0, (ev1 - ev0) / (t1 - t0)
 
 
 def run_scene(scene: str, recording: Path, window_s: float, keep: Path | None = None) -> SceneResult:
@@ -143,12 +118,13 @@ def run_scene(scene: str, recording: Path, window_s: float, keep: Path | None = 
         config = _config(recording, state)
         config_file = state / "config.toml"
         config_file.write_text(config_toml(config), encoding="utf-8")
-        port = _free_port()
+        port = free_port()
         with _vehicle(config_file, port):
-            daemon = Daemon(config, _long_leg(), connect=f"tcp:127.0.0.1:{port}", auto_start=True, state_dir=state,
-                            operator_socket=state / "op.sock")
+            # Take off to 2 m and head 40 m east: the daemon streams for the whole benchmark window.
+            daemon = Daemon(config, leg_mission(40.0, 2.0), connect=f"tcp:127.0.0.1:{port}", auto_start=True,
+                            state_dir=state, operator_socket=state / "op.sock")
 
-            async def main() -> tuple[float, float, float, float, float, int]:
+            async def main() -> tuple[float, float, float, float, float]:
                 async with asyncio.TaskGroup() as tg:
                     tg.create_task(daemon.run())
                     try:
@@ -156,7 +132,7 @@ def run_scene(scene: str, recording: Path, window_s: float, keep: Path | None = 
                     finally:
                         daemon.stop()
 
-            t0, t1, cpu, wcpu, rate, _ = asyncio.run(main())
+            t0, t1, cpu, wcpu, rate = asyncio.run(main())
         records = read_flight_log(state / "logs").records
     sent = [r for r in records if r["kind"] == "sent" and t0 <= float(r["t_s"]) <= t1]
     timed = [r for r in sent if r["e2e_ms"] is not None]
