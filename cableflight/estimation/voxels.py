@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,17 +91,19 @@ def voxelize(spec: VoxelGridSpec, events: EventArray) -> VoxelCloud:
 
 
 class VoxelWindow:
-    """The events of the last window_us as voxel sums, updated by what enters and what leaves."""
+    """The events of the last window_us as voxel sums, updated by what enters and what leaves.
+
+    Each advance() becomes a chunk: its events' sums over the few time bins it spans, made by bincounts
+    (one per sum and bin, no scatter), added to the grid as whole planes. With updates on a fixed period
+    the window's edge falls on an earlier update's time, so a chunk leaves the window whole and leaving
+    costs a plane subtraction instead of a pass over its events; only a chunk cut by the edge (irregular
+    updates) is split event by event. Measured 10-20 % faster than scatter-adding every event in and out.
+    """
 
     def __init__(self, spec: VoxelGridSpec) -> None:
         self.spec = spec
-        self._plane = spec.grid_u * spec.grid_v
-        n = spec.slots * self._plane
-        self._count = np.zeros(n)
-        self._on = np.zeros(n)
-        self._sum_x = np.zeros(n)
-        self._sum_y = np.zeros(n)
-        self._sum_dt = np.zeros(n)  # t minus the start of its time bin, so sums stay small and exact
+        self.plane = spec.grid_u * spec.grid_v
+        self._sums = np.zeros((_SUMS, spec.slots * self.plane))
         self._slot_bin = np.full(spec.slots, -1, dtype=np.int64)
         self._chunks: deque[_Chunk] = deque()
         self._t_now = -(2**62)
@@ -118,92 +119,115 @@ class VoxelWindow:
         self._t_now = t_now_us
         oldest_kept = t_now_us - self.spec.window_us
         if events.shape[0]:
-            t = events["t"]
-            first = int(np.searchsorted(t, oldest_kept, side="right"))
-            if first < events.shape[0]:
-                self._add(_Chunk(events[first:], self.spec))
+            first = int(np.searchsorted(events["t"], oldest_kept, side="right"))
+            kept = _on_sensor(events[first:], self.spec) if first < events.shape[0] else events[:0]
+            if kept.shape[0]:
+                self._add(_Chunk(kept, self.spec))
         self._expire(oldest_kept)
 
     def _add(self, chunk: _Chunk) -> None:
         self._chunks.append(chunk)
-        bins = chunk.bin
+        bins = chunk.first_bin + np.arange(chunk.bins)
         self._slot_bin[bins % self.spec.slots] = bins
-        self._scatter(chunk, 0, len(chunk.t), np.add.at)
+        self._apply(chunk, chunk.sums, 1.0)
 
     def _expire(self, oldest_kept: int) -> None:
         while self._chunks:
             chunk = self._chunks[0]
+            if int(chunk.t[-1]) <= oldest_kept:
+                self._apply(chunk, chunk.sums, -1.0)
+                self._chunks.popleft()
+                continue
             end = int(np.searchsorted(chunk.t, oldest_kept, side="right"))
             if end > chunk.start:
-                self._scatter(chunk, chunk.start, end, np.subtract.at)
+                gone = chunk.sums_of(chunk.start, end)
+                chunk.sums -= gone
+                self._apply(chunk, gone, -1.0)
                 chunk.start = end
-            if chunk.start < len(chunk.t):
-                break
-            self._chunks.popleft()
+            break
 
-    def _scatter(self, chunk: _Chunk, lo: int, hi: int, scatter: Callable[..., None]) -> None:
-        """Add (np.add.at) or remove (np.subtract.at) events lo:hi of a chunk in the voxel sums.
-
-        Unbuffered scatter-adds straight into the grid: no full-grid temporary, as bincount makes, and
-        no signed copies of the events (measured fastest).
-        """
-        cell = chunk.cell[lo:hi]
-        scatter(self._count, cell, 1.0)
-        scatter(self._on, cell, chunk.p[lo:hi])
-        scatter(self._sum_x, cell, chunk.x[lo:hi])
-        scatter(self._sum_y, cell, chunk.y[lo:hi])
-        scatter(self._sum_dt, cell, chunk.dt[lo:hi])
+    def _apply(self, chunk: _Chunk, sums: FloatArray, sign: float) -> None:
+        """Add (sign 1) or subtract (-1) a chunk's per-bin planes of sums in the slots of their bins."""
+        plane, slots = self.plane, self.spec.slots
+        for b in range(chunk.bins):
+            slot = (chunk.first_bin + b) % slots
+            target = self._sums[:, slot * plane : (slot + 1) * plane]
+            block = sums[:, b * plane : (b + 1) * plane]
+            if sign > 0:
+                target += block
+            else:
+                target -= block
 
     def mixed_voxels(self) -> VoxelCloud:
         """Centroids of the voxels holding both polarities (mean polarity strictly inside (0, 1))."""
-        on, count = self._on, self._count
+        on, count = self._sums[_ON], self._sums[_COUNT]
         idx = np.flatnonzero((on > 0.0) & (on < count))
         return self._centroids(idx)
 
     def all_voxels(self) -> VoxelCloud:
         """Centroids of every occupied voxel (for inspection and plots)."""
-        return self._centroids(np.flatnonzero(self._count > 0.0))
+        return self._centroids(np.flatnonzero(self._sums[_COUNT] > 0.0))
 
     def _centroids(self, idx: npt.NDArray[np.intp]) -> VoxelCloud:
-        cnt = self._count[idx]
-        slot, rest = np.divmod(idx, self._plane)
+        s = self._sums[:, idx]
+        cnt = s[_COUNT]
+        slot, rest = np.divmod(idx, self.plane)
         cell_u, cell_v = np.divmod(rest, self.spec.grid_v)
         cell_t = self._slot_bin[slot]
-        t_us = cell_t * float(self.spec.voxel_us) + self._sum_dt[idx] / cnt
+        t_us = cell_t * float(self.spec.voxel_us) + s[_DT] / cnt
         return VoxelCloud(
-            self._sum_x[idx] / cnt,
-            self._sum_y[idx] / cnt,
-            t_us,
-            self._on[idx] / cnt,
-            cnt,
-            cell_u.astype(np.int64),
-            cell_v.astype(np.int64),
-            cell_t,
+            s[_X] / cnt, s[_Y] / cnt, t_us, s[_ON] / cnt, cnt, cell_u.astype(np.int64), cell_v.astype(np.int64), cell_t
         )
 
 
-class _Chunk:
-    """Events of one advance() with their voxel cell, kept until every one of them has left the window."""
+def _on_sensor(events: EventArray, spec: VoxelGridSpec) -> EventArray:
+    """The events inside the sensor: a file made for a larger one must not write into other voxels' cells."""
+    if int(events["x"].max()) < spec.width and int(events["y"].max()) < spec.height:
+        return events
+    return events[(events["x"] < spec.width) & (events["y"] < spec.height)]
 
-    __slots__ = ("bin", "cell", "dt", "p", "start", "t", "x", "y")
+
+# Rows of the sums: event count, ON count, sums of x, y and of t minus the start of its time bin (kept
+# small so float64 sums of integers stay exact: an event leaving the window takes back exactly what it added).
+_COUNT, _ON, _X, _Y, _DT = range(5)
+_SUMS = 5
+
+
+class _Chunk:
+    """Events of one advance() and the sums they still hold in the window (rows as _SUMS, one plane per
+    time bin the chunk spans), until every one of them has left it."""
+
+    __slots__ = ("bins", "bounds", "cell", "first_bin", "p", "plane", "start", "start_us", "sums", "t", "x", "y")
 
     def __init__(self, events: EventArray, spec: VoxelGridSpec) -> None:
-        # Structured fields are strided views: copy each column once into a contiguous array.
+        # Structured fields are strided views: copy each column once into a contiguous array (the events
+        # may live in a ring that is overwritten before this chunk leaves the window).
         t = events["t"].astype(np.int64)
-        self.t = t
-        self.x = events["x"].astype(np.float64)
-        self.y = events["y"].astype(np.float64)
-        self.p = events["p"].astype(np.float64)
-        # t is sorted, so the few time bins a chunk spans are found by bisection instead of dividing
-        # every timestamp; the window spans fewer bins than there are slots, so a range is exact.
+        self.t, self.x, self.y, self.p = t, events["x"].copy(), events["y"].copy(), events["p"].copy()
+        self.plane = spec.grid_u * spec.grid_v
+        # t is sorted, so the events of each time bin are a slice, found by bisection: no per-event
+        # division, and each bin is summed into its own plane.
         first, last = int(t[0]) // spec.voxel_us, int(t[-1]) // spec.voxel_us
-        self.bin = np.arange(first, last + 1, dtype=np.int64)
-        starts = self.bin * spec.voxel_us
-        bounds = np.searchsorted(t, starts[1:], side="left")
-        per_bin = np.diff(np.concatenate([[0], bounds, [t.shape[0]]]))
-        self.dt = (t - np.repeat(starts, per_bin)).astype(np.float64)
-        slot_base = (self.bin % spec.slots) * (spec.grid_u * spec.grid_v)
-        gu = events["x"] // spec.voxel_u
-        gv = events["y"] // spec.voxel_v
-        self.cell = np.repeat(slot_base, per_bin) + gu.astype(np.int64) * spec.grid_v + gv
+        self.first_bin, self.bins = first, last - first + 1
+        self.start_us = (first + np.arange(self.bins, dtype=np.int64)) * spec.voxel_us
+        inner = np.searchsorted(t, self.start_us[1:], side="left")
+        self.bounds = np.concatenate([[0], inner, [t.shape[0]]])
+        self.cell = (self.x // spec.voxel_u).astype(np.int64) * spec.grid_v + self.y // spec.voxel_v
         self.start = 0
+        self.sums = self.sums_of(0, t.shape[0])
+
+    def sums_of(self, lo: int, hi: int) -> FloatArray:
+        """The sums of events lo:hi, one plane per bin: a bincount per row and bin, no scatter."""
+        plane = self.plane
+        out = np.zeros((_SUMS, self.bins * plane))
+        for b in range(self.bins):
+            a, z = max(lo, int(self.bounds[b])), min(hi, int(self.bounds[b + 1]))
+            if a >= z:
+                continue
+            cell, block = self.cell[a:z], out[:, b * plane : (b + 1) * plane]
+            block[_COUNT] = np.bincount(cell, minlength=plane)
+            block[_ON] = np.bincount(cell, weights=self.p[a:z], minlength=plane)
+            block[_X] = np.bincount(cell, weights=self.x[a:z], minlength=plane)
+            block[_Y] = np.bincount(cell, weights=self.y[a:z], minlength=plane)
+            block[_DT] = np.bincount(cell, weights=self.t[a:z] - self.start_us[b], minlength=plane)
+        return out

@@ -71,3 +71,14 @@ def test_incremental_window_equals_voxelising_from_scratch(seed: int, n: int, pe
         np.testing.assert_array_equal(key_e[oe], key_g[og])
         for field in ("u", "v", "t_us", "polarity", "count"):
             np.testing.assert_allclose(getattr(got, field)[og], getattr(expected, field)[oe], rtol=0, atol=1e-6)
+
+
+def test_events_outside_the_sensor_are_dropped_not_written_into_other_voxels() -> None:
+    # A file made for a larger sensor: x = 45 and y = 31 lie beyond the 40 x 30 grid.
+    events = make_events([100, 200, 300, 400], [45, 1, 1, 2], [1, 31, 1, 1], [1, 0, 1, 0])
+    window = VoxelWindow(SPEC)
+    window.advance(events, 500)
+    cloud = window.all_voxels()
+    assert len(window) == 2 and len(cloud) == 1
+    np.testing.assert_allclose([cloud.u[0], cloud.v[0], cloud.count[0]], [1.5, 1.0, 2.0])
+    assert len(window.mixed_voxels()) == 1
