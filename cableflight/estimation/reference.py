@@ -91,7 +91,12 @@ class KDTreeClusterer:
 
 
 class ColdBezier(BezierSmoother):
-    """The Bezier QP set up anew for every fit: no state carried from the previous window."""
+    """The Bezier QP of Eq. 7-8 set up anew and solved by OSQP for every fit, as the paper solves it.
+
+    No state is carried from the previous window, and there is no shortcut: BezierSmoother skips OSQP
+    when the least-squares curve already meets Eq. 8 (then it is the QP's optimum), which is one of this
+    project's speed-ups, not the paper's method.
+    """
 
     def fit(
         self,
@@ -104,6 +109,12 @@ class ColdBezier(BezierSmoother):
         self._solver = None
         self._warm = None
         return super().fit(t_us, uv, t_now_us, quality)
+
+    def _unconstrained(
+        self, H: npt.NDArray[np.float64], rhs: npt.NDArray[np.float64], bound: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64] | None:
+        """Never: every fit goes to OSQP."""
+        return None
 
 
 def reference_estimator(config: Config) -> CableEstimator:

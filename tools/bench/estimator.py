@@ -3,12 +3,13 @@
 Usage:
     python tools/bench/estimator.py [--duration S] [--seed K] [--no-append]
 
-Simulates an indoor and an outdoor scene, then runs, update by update and interleaved, the incremental
-estimator and the paper-faithful reference (everything rebuilt each window, KD-tree clustering, a fresh
-Bezier QP). Interleaving puts both under the same machine load, so their ratio means something on a
-shared machine. A third run replays the outdoor events three times faster (a busier scene) for the
-sustained rate. Prints a markdown table and appends it to docs/benchmarks.md with the machine and the
-command. Pinned to one thread: the targets are for one core.
+Simulates an indoor and an outdoor scene, then runs the incremental estimator and the paper-faithful
+reference (everything rebuilt each window, KD-tree clustering, a fresh Bezier QP solved by OSQP every
+time, as the paper does) over the same updates, in alternating blocks. Alternating puts both under the
+same machine load, so their ratio means something on a shared machine. A third run replays the outdoor
+events three times faster (a busier scene) for the sustained rate. Prints a markdown table and appends
+it to docs/benchmarks.md with the machine and the command. Pinned to one thread: the targets are for
+one core.
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ from cableflight.estimation.reference import reference_estimator  # noqa: E402
 from cableflight.events.types import EventArray  # noqa: E402
 from cableflight.sim.scenes import SimulatedScene, make_scene, simulate  # noqa: E402
 
+# Updates run in alternating blocks this long (0.1 s of events): both estimators see the same machine
+# load, and each keeps its own data in the cache between its updates, as the estimator does in its own
+# process in flight. Alternating update by update put the reference's 4 ms of work over 40 000 events
+# between every two fast updates: the fast path measured 10 % slower (1.01-1.04 against 0.90-0.93 ms).
+BLOCK = 20
+
 
 def _speed_up(scene: SimulatedScene, factor: int) -> tuple[EventArray, AttitudeTrack]:
     """The same events and attitude replayed `factor` times faster."""
@@ -44,11 +51,13 @@ def _speed_up(scene: SimulatedScene, factor: int) -> tuple[EventArray, AttitudeT
 def _run(events: EventArray, track: AttitudeTrack, config: object) -> dict[str, dict[str, float]]:
     fast, ref = CableEstimator(config), reference_estimator(config)  # type: ignore[arg-type]
     clocks = {"fast": StageClock(), "reference": StageClock()}
-    for t_now, batch in iter_updates(events, fast.update_period_us):
+    updates = list(iter_updates(events, fast.update_period_us))
+    for lo in range(0, len(updates), BLOCK):
         for name, est in (("fast", fast), ("reference", ref)):
-            clocks[name].start()
-            est.update(batch, t_now, track, clocks[name])
-            clocks[name].stop()
+            for t_now, batch in updates[lo : lo + BLOCK]:
+                clocks[name].start()
+                est.update(batch, t_now, track, clocks[name])
+                clocks[name].stop()
     span_s = (int(events["t"][-1]) - int(events["t"][0])) / 1e6
     out: dict[str, dict[str, float]] = {}
     for name, clock in clocks.items():
@@ -103,7 +112,7 @@ def main() -> int:
     print(table)
     if not args.no_append:
         append_section("benchmarks.md", "Estimator",
-                       "One thread; updates every 5 ms; fast and reference interleaved update by update.", table)
+                       "One thread; updates every 5 ms; fast and reference in alternating blocks of 20 updates.", table)
     return 0
 
 
