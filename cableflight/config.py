@@ -110,6 +110,11 @@ class EstimatorConfig(_Section):
     # than line_max_gap_px along the line ends the cable (noise beyond the load is not the cable).
     line_support_px: float = Field(default=4.0, gt=0.0)
     line_max_gap_px: float = Field(default=25.0, gt=0.0)
+    # With a prediction, the walks that stop at gaps of line_short_gap_px and line_long_gap_px are
+    # candidates too, and the end nearest the prediction wins: a short gap keeps ground texture lined up
+    # with the cable past the load out, a long one bridges a turning point's quiet load end.
+    line_short_gap_px: float = Field(default=16.0, gt=0.0)
+    line_long_gap_px: float = Field(default=45.0, gt=0.0)
     # An end this close to the image border may be the border, not the load: no detection.
     edge_margin_px: float = Field(default=3.0, ge=0.0)
     # A cluster whose lower end lies further than this from the predicted lower end is not the cable...

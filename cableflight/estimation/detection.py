@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cableflight.config import EstimatorConfig
-from cableflight.estimation.line import CableLine, fit_line_through, lower_end
+from cableflight.estimation.line import CableLine, fit_line_through, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
 __all__ = ["CableDetection", "near_prediction", "select_cable", "track_cable"]
@@ -41,6 +41,7 @@ def _detect_from_seed(
     seed: npt.NDArray[np.intp],
     settings: EstimatorConfig,
     attach_h: FloatArray,
+    predicted_uv: tuple[float, float] | None,
 ) -> CableDetection | None:
     """Line through a from the seed cluster, support from clusters lying along it, then the lower end."""
     line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
@@ -54,12 +55,34 @@ def _detect_from_seed(
     if near.size < settings.min_cluster_size:
         return None
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
-    s_end = lower_end(line, cloud.u[near], cloud.v[near], seed_end, settings.line_max_gap_px)
+    s_end = _lower_end(line, cloud.u[near], cloud.v[near], seed_end, settings, predicted_uv)
     members = near[line.along(cloud.u[near], cloud.v[near]) <= s_end + 1e-9]
     if members.size < settings.min_cluster_size:
         return None  # the refitted line's support lies beyond a gap from the seed: not one cable
     end = line.origin + s_end * line.direction
     return CableDetection(cloud, members, line, end)
+
+
+def _lower_end(
+    line: CableLine, u: FloatArray, v: FloatArray, start: float, settings: EstimatorConfig,
+    predicted_uv: tuple[float, float] | None,
+) -> float:
+    """Where the walk along the line from `start` ends: over gaps up to line_max_gap_px, or, given a
+    prediction, over gaps up to whichever of the short, the usual and the long gap ends nearest it.
+
+    Which end of the supported points is the load's is ambiguous along the line. Compared with the
+    truth, the outdoor failures were runs of ends wrong along it both ways: with the cable near vertical
+    the walk carried on over ground texture past the load (30-77 px, seed 2); at a turning point the
+    load's end of the cable, the slowest part of it in the image, went quiet first and the walk stopped
+    25-50 px short of it (seed 3). A single gap trades one for the other; the track decides between them.
+    """
+    if predicted_uv is None:
+        return float(lower_ends(line, u, v, start, np.array([settings.line_max_gap_px]))[0])
+    gaps = np.array([settings.line_max_gap_px, settings.line_short_gap_px, settings.line_long_gap_px])
+    ends = lower_ends(line, u, v, start, gaps)
+    p = np.asarray(predicted_uv)
+    s_pred = float(line.along(p[:1], p[1:])[0])
+    return float(ends[int(np.argmin(np.abs(ends - s_pred)))])  # ties keep the usual gap (first)
 
 
 def _along_line(
@@ -149,7 +172,8 @@ def select_cable(
     big = np.flatnonzero(sizes >= settings.min_cluster_size)
     largest: CableDetection | None = None
     for label in big[np.argsort(-sizes[big], kind="stable")]:
-        found = _detect_from_seed(cloud, labels, sizes, np.flatnonzero(labels == label), settings, attach_h)
+        seed = np.flatnonzero(labels == label)
+        found = _detect_from_seed(cloud, labels, sizes, seed, settings, attach_h, predicted_uv)
         if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
             continue
         if largest is None:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CableLine", "fit_line_through", "lower_end"]
+__all__ = ["CableLine", "fit_line_through", "lower_end", "lower_ends"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -79,11 +79,20 @@ def fit_line_through(attach_h: FloatArray, u: FloatArray, v: FloatArray, weight:
 def lower_end(line: CableLine, u: FloatArray, v: FloatArray, start: float, max_gap_px: float) -> float:
     """The along-line coordinate of the lower end: from `start`, step towards the load over supported
     points as long as no gap between consecutive ones exceeds max_gap_px."""
+    return float(lower_ends(line, u, v, start, np.array([max_gap_px]))[0])
+
+
+def lower_ends(line: CableLine, u: FloatArray, v: FloatArray, start: float, max_gaps_px: FloatArray) -> FloatArray:
+    """lower_end for several largest gaps at once (one sort of the points)."""
     s = np.sort(line.along(u, v))
     ahead = s[s > start]
+    out = np.full(max_gaps_px.shape, start)
     if ahead.size == 0:
-        return start
+        return out
     gaps = np.diff(np.concatenate([[start], ahead]))
-    breaks = np.flatnonzero(gaps > max_gap_px)
-    last = ahead.size if breaks.size == 0 else int(breaks[0])
-    return float(ahead[last - 1]) if last > 0 else start
+    # For each largest gap, the first step that exceeds it (ahead.size when none does).
+    over = gaps[None, :] > max_gaps_px[:, None]
+    first = np.where(over.any(axis=1), over.argmax(axis=1), ahead.size)
+    reached = first > 0
+    out[reached] = ahead[first[reached] - 1]
+    return out
