@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cableflight.config import EstimatorConfig
-from cableflight.estimation.line import CableLine, fit_line_through, lower_ends
+from cableflight.estimation.line import CableLine, fit_line_through, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
 __all__ = ["CableDetection", "near_prediction", "select_cable", "track_cable"]
@@ -77,7 +77,7 @@ def _lower_end(
     25-50 px short of it (seed 3). A single gap trades one for the other; the track decides between them.
     """
     if predicted_uv is None:
-        return float(lower_ends(line, u, v, start, np.array([settings.line_max_gap_px]))[0])
+        return lower_end(line, u, v, start, settings.line_max_gap_px)
     gaps = np.array([settings.line_max_gap_px, settings.line_short_gap_px, settings.line_long_gap_px])
     ends = lower_ends(line, u, v, start, gaps)
     p = np.asarray(predicted_uv)
