@@ -23,12 +23,12 @@ import numpy as np
 import numpy.typing as npt
 
 from cableflight.frames import cable_state
+from cableflight.sim.pendulum import PendulumState, step_pendulum
 
 __all__ = ["TelemetryPendulum"]
 
 FloatArray = npt.NDArray[np.float64]
 
-GRAVITY_W = np.array([0.0, 0.0, -9.80665])
 MAX_STEP_S = 0.002  # RK4 substep: a 1.7 m cable's period is 2.6 s, its swing well resolved
 AIR_CORRELATION_S = 1.0
 MAX_GAP_S = 0.5  # a longer silence in the telemetry: hold the swing rather than integrate a guess across it
@@ -67,21 +67,9 @@ class TelemetryPendulum:
     def _integrate(self, dt: float) -> None:
         steps = max(1, math.ceil(dt / MAX_STEP_S))
         h = dt / steps
+        # The air pushes the load as the pivot's acceleration would pull it the other way.
+        pivot = self.accel_W - self._air
+        state = PendulumState(self.n, self.n_dot)
         for _ in range(steps):
-            self._rk4(h)
-        # Stay on the sphere: numerical drift off |n| = 1 (and n' off its tangent plane) would grow.
-        self.n /= np.linalg.norm(self.n)
-        self.n_dot -= (self.n_dot @ self.n) * self.n
-
-    def _rk4(self, h: float) -> None:
-        n, nd = self.n, self.n_dot
-        k1n, k1v = nd, self._accel(n, nd)
-        k2n, k2v = nd + 0.5 * h * k1v, self._accel(n + 0.5 * h * k1n, nd + 0.5 * h * k1v)
-        k3n, k3v = nd + 0.5 * h * k2v, self._accel(n + 0.5 * h * k2n, nd + 0.5 * h * k2v)
-        k4n, k4v = nd + h * k3v, self._accel(n + h * k3n, nd + h * k3v)
-        self.n = n + h / 6.0 * (k1n + 2 * k2n + 2 * k3n + k4n)
-        self.n_dot = nd + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-
-    def _accel(self, n: FloatArray, nd: FloatArray) -> FloatArray:
-        f = GRAVITY_W - self.accel_W + self._air
-        return (f - (f @ n) * n) / self.length_m - (nd @ nd) * n - self.damping_per_s * nd
+            state = step_pendulum(state, h, self.length_m, lambda _t: pivot, 0.0, self.damping_per_s)
+        self.n, self.n_dot = state.n, state.n_dot
