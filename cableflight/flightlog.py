@@ -42,13 +42,15 @@ class FlightLog:
 
     @property
     def path(self) -> Path:
-        return self.directory / f"flight-{self._stamp}-{self._index:03d}.jsonl"
+        return self._name(self._index)
+
+    def _name(self, index: int) -> Path:
+        return self.directory / f"flight-{self._stamp}-{index:03d}.jsonl"
 
     def _open_next(self) -> None:
         if self._file is not None:
             self._close_file()
-        self._index += 1
-        _, self._index = free_name(lambda i: self.directory / f"flight-{self._stamp}-{i:03d}.jsonl", self._index)
+        _, self._index = free_name(self._name, self._index + 1)
         self._file = self.path.open("x", encoding="utf-8", buffering=1 << 16)
         self._bytes = 0
         if self.keep_bytes is not None:

@@ -73,7 +73,7 @@ def _run(config: Config, channels: _Channels, max_backlog_us: int | None) -> Non
     ring = EventRing.attach(channels.ring)
     estimator = CableEstimator(config)
     period = estimator.update_period_us
-    window_us = round(config.estimator.window_ms * 1000)
+    window_us = estimator.spec.window_us
     samples: deque[tuple[int, float, float, float]] = deque(maxlen=ATTITUDE_HISTORY)
     track = AttitudeTrack.level()
     pending: EventArray = np.empty(0, dtype=EVENT_DTYPE)

@@ -36,18 +36,17 @@ class Recorder:
 
     def _open_next(self) -> None:
         self._close_files()
-        base, self._index = free_name(lambda i: self.directory / f"rec-{self._stamp}-{i:03d}.aedat4",
-                                      self._index + 1)
-        base = base.with_suffix("")
-        self._events_fh = base.with_suffix(".aedat4").open("xb")
+        events_path, self._index = free_name(lambda i: self.directory / f"rec-{self._stamp}-{i:03d}.aedat4",
+                                             self._index + 1)
+        attitude_path = events_path.with_suffix(".attitude.csv")
+        self._events_fh = events_path.open("xb")
         self._writer = Aedat4Writer(self._events_fh, self.width, self.height, self.source, LZ4)
         # Long-lived handles owned by the recorder and closed by it (a context manager cannot span calls).
-        self._attitude_fh = Path(f"{base}.attitude.csv").open("w", encoding="ascii")  # noqa: SIM115
+        self._attitude_fh = attitude_path.open("w", encoding="ascii")
         self._attitude_fh.write("t_s,roll_rad,pitch_rad,yaw_rad\n")
-        self.files.append(base.with_suffix(".aedat4"))
+        self.files.append(events_path)
         if self.keep_bytes is not None:
-            prune_oldest(self.directory, "rec-*", self.keep_bytes, {base.with_suffix(".aedat4"),
-                                                                    Path(f"{base}.attitude.csv")})
+            prune_oldest(self.directory, "rec-*", self.keep_bytes, {events_path, attitude_path})
 
     def events(self, events: EventArray) -> None:
         """Append a batch (one AEDAT 4.0 packet); a new file once this one passes max_bytes."""
