@@ -18,9 +18,7 @@ from typing import Any
 from cableflight.app import Daemon
 from cableflight.config import Config
 from cableflight.flightlog import read_flight_log
-from cableflight.mission.plan import (
-    Mission,
-)
+from cableflight.mission.plan import Mission
 from cableflight.mission.states import FlightState
 from cableflight.sim.dry_run import dry_run_config, leg_mission
 from cableflight.sim.plant import Plant, PlantState, plant_params_from_config
@@ -56,14 +54,20 @@ class Flight:
         return self._log
 
     def __post_init__(self) -> None:
-        self._log: list[tuple[float, str]] = []
-        receive = self.vehicle.receive
+        self._log = log_received(self.vehicle, lambda: self.vehicle.now_s)
 
-        def logged(msg: Any) -> list[Any]:
-            self._log.append((self.vehicle.now_s, msg.get_type()))
-            return receive(msg)
 
-        self.vehicle.receive = logged  # type: ignore[method-assign]
+def log_received(copter: SimulatedCopter, clock: Callable[[], float]) -> list[tuple[float, str]]:
+    """From now on, every message the copter receives is listed as (clock(), its type)."""
+    log: list[tuple[float, str]] = []
+    receive = copter.receive
+
+    def logged(msg: Any) -> list[Any]:
+        log.append((clock(), msg.get_type()))
+        return receive(msg)
+
+    copter.receive = logged  # type: ignore[method-assign]
+    return log
 
 
 def records(tmp: Path, kind: str) -> list[dict[str, Any]]:

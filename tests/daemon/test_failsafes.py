@@ -8,11 +8,14 @@ import signal
 import time
 from pathlib import Path
 
+import numpy as np
+
 from cableflight.mavlink.ardupilot import CopterMode
+from cableflight.mission.geodesy import geodetic_from_enu
 from cableflight.mission.plan import Fence
 from cableflight.mission.states import FlightState
 from cableflight.runtime.sources import SimCameraFeed
-from cableflight.sim.dry_run import leg_mission
+from cableflight.sim.dry_run import DEFAULT_HOME, leg_mission
 from tests.daemon.conftest import Flight, flight_config, fly, records
 
 
@@ -164,12 +167,6 @@ def test_the_predicted_load_leaving_the_fence_holds(tmp_path: Path) -> None:
 
 
 def _box_around_home(west: float, east: float, south: float, north: float) -> tuple[tuple[float, float], ...]:
-    import numpy as np
-
-    from cableflight.mission.geodesy import geodetic_from_enu
-    from cableflight.sim.dry_run import DEFAULT_HOME
-
     corners = [(west, south), (east, south), (east, north), (west, north)]
     return tuple((float(lat), float(lon)) for lat, lon, _ in
                  (geodetic_from_enu(np.array([e, n, 0.0]), DEFAULT_HOME) for e, n in corners))
-

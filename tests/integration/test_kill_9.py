@@ -18,7 +18,6 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -28,7 +27,7 @@ from cableflight.mission.files import write_plan
 from cableflight.sim.dry_run import dry_run_config, leg_mission
 from cableflight.sim.recording import config_toml
 from cableflight.sim.sitl_server import SitlServer
-from tests.daemon.conftest import simulated_copter
+from tests.daemon.conftest import log_received, simulated_copter
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -38,14 +37,7 @@ class Vehicle:
 
     def __init__(self) -> None:
         self.copter = simulated_copter(dry_run_config(), leg_mission(east_m=25.0, height_m=3.0).home, seed=5)
-        self.received: list[tuple[float, str]] = []
-        receive = self.copter.receive
-
-        def logged(msg: Any) -> list[Any]:
-            self.received.append((time.monotonic(), msg.get_type()))
-            return receive(msg)
-
-        self.copter.receive = logged  # type: ignore[method-assign]
+        self.received = log_received(self.copter, time.monotonic)
         self.server = SitlServer(self.copter, port=0)
         self._loop = asyncio.new_event_loop()
         self._stop = asyncio.Event()
