@@ -204,9 +204,9 @@ class CondensedRti:
         response[:, :, 0] += X - refs
         H, g = self._dense_qp(response, U - u_ref)
         du = U.ravel()
-        u_min, u_max = self._u_min, self._u_max
-        u_min[IU_YAW::NU], u_max[IU_YAW::NU] = self.ocp.yaw_input_band(refs, tension_N)
-        qp = solve_box_qp(H, g, u_min - du, u_max - du)
+        # The yaw entries of the input box follow each solve's references; the others never change.
+        self._u_min[IU_YAW::NU], self._u_max[IU_YAW::NU] = self.ocp.yaw_input_band(refs, tension_N)
+        qp = solve_box_qp(H, g, self._u_min - du, self._u_max - du)
         if not qp.ok:
             return None
         return refs + response[:, :, 0] + response[:, :, 1:] @ qp.x, U + qp.x.reshape(N, NU)
