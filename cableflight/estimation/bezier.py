@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 import osqp
+from scipy.linalg import lapack
 from scipy.sparse import csc_matrix, kron
 from scipy.special import comb
 
@@ -55,6 +56,13 @@ def bernstein_matrix(tau: FloatArray, order: int) -> FloatArray:
     return out
 
 
+def _monomial_to_bernstein(order: int) -> FloatArray:
+    """M with [1, tau, .., tau^n] @ M = [b_0n(tau), .., b_nn(tau)]: M[k, i] = (-1)^(k-i) C(n, k) C(k, i)."""
+    k, i = np.meshgrid(np.arange(order + 1), np.arange(order + 1), indexing="ij")
+    out: FloatArray = np.where(k >= i, (-1.0) ** (k - i) * comb(order, k) * comb(k, i), 0.0)
+    return out
+
+
 def difference_matrices(order: int) -> tuple[FloatArray, FloatArray]:
     """First and second forward differences of the n + 1 control points (rows n and n - 1)."""
     eye = np.eye(order + 1)
@@ -76,10 +84,14 @@ class BezierSmoother:
         self._warm: FloatArray | None = None
         self._solver: osqp.OSQP | None = None
         self._nvar = 2 * (n + 1)
-        self._coeff = comb(n, np.arange(n + 1))
-        self._powers = np.arange(n + 1)
+        self._to_bernstein = _monomial_to_bernstein(n)
+        self._per_half_life_us = 1.0 / (1e6 * settings.half_life_s)
         self._upper = np.tril_indices(self._nvar)  # of P^T: P's upper triangle in CSC order
         self._P = np.zeros((self._nvar, self._nvar))
+        # Eq. 8's bounds per difference row, before scaling by the span (speed rows, then acceleration).
+        rows = self._rows_v + self._rows_a
+        self._speed_rows = (np.arange(rows) < self._rows_v).astype(np.float64)[:, None]
+        self._accel_rows = 1.0 - self._speed_rows
 
     def problem(
         self, t_us: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int, quality: FloatArray | None = None
@@ -88,12 +100,17 @@ class BezierSmoother:
         t = t_us.astype(np.float64)
         span_us = float(t_now_us - t[0])
         tau = (t - t[0]) / span_us
-        w = np.exp2(-(t_now_us - t) / 1e6 / self.settings.half_life_s)
+        w = np.exp2((t - t_now_us) * self._per_half_life_us)
         if quality is not None:
             w = w * quality
         origin = uv[-1].copy()  # centring keeps OSQP's tolerances meaningful in pixels
-        p = self._powers
-        B = self._coeff * tau[:, None] ** p * (1.0 - tau[:, None]) ** (self.settings.order - p)
+        # tau's powers by repeated products, then the constant change of basis: a float power per element,
+        # or np.vander, costs several times more at N = 100.
+        powers = np.empty((tau.shape[0], self.settings.order + 1))
+        powers[:, 0] = 1.0
+        for k in range(1, powers.shape[1]):
+            np.multiply(powers[:, k - 1], tau, out=powers[:, k])
+        B = powers @ self._to_bernstein
         return B, w, uv - origin, span_us / 1e6, origin
 
     def fit(
@@ -138,12 +155,12 @@ class BezierSmoother:
             return w
         for _ in range(IRLS_PASSES):
             WB = w[:, None] * B
-            try:
-                cp = np.linalg.solve(B.T @ WB, WB.T @ centred)
-            except np.linalg.LinAlgError:
+            cp = _solve_spd(B.T @ WB, WB.T @ centred)
+            if cp is None:
                 return w
-            r = np.hypot(*(B @ cp - centred).T)
-            w = w * np.where(r > c, c / np.maximum(r, 1e-12), 1.0)
+            residual = B @ cp - centred
+            r = np.hypot(residual[:, 0], residual[:, 1])
+            w = w * np.minimum(1.0, c / np.maximum(r, 1e-12))
         return w
 
     def _unconstrained(self, H: FloatArray, rhs: FloatArray, bound: FloatArray) -> FloatArray | None:
@@ -153,23 +170,20 @@ class BezierSmoother:
         OSQP is needed only when a bound binds (then it starts from this point). A 4x4 solve costs a
         fraction of an OSQP call, and with the cable swinging normally no bound binds.
         """
-        try:
-            cp: FloatArray = np.linalg.solve(H, rhs).astype(np.float64, copy=False)
-        except np.linalg.LinAlgError:
-            return None
-        if not np.all(np.isfinite(cp)):
+        cp = _solve_spd(H, rhs)
+        if cp is None:
             return None
         self._warm = cp.T.ravel()
-        diffs = np.concatenate([(self._D @ cp[:, 0]), (self._D @ cp[:, 1])])
-        return cp if bool(np.all(np.abs(diffs) <= bound)) else None
+        # Rows of (D cp) against the bound's rows: u's differences, then v's, as OSQP's constraint vector.
+        return cp if bool((np.abs(self._D @ cp) <= bound.reshape(2, -1).T).all()) else None
 
     def _bounds(self, span_s: float) -> FloatArray:
         s = self.settings
         n = s.order
         dv = s.max_speed_px_s * span_s / n
         da = s.max_accel_px_s2 * span_s**2 / (n * (n - 1))
-        one_axis = np.concatenate([np.full(self._rows_v, dv), np.full(self._rows_a, da)])
-        return np.concatenate([one_axis, one_axis])
+        one_axis = dv * self._speed_rows + da * self._accel_rows
+        return np.concatenate([one_axis, one_axis]).ravel()
 
     def _solve(self, P: FloatArray, q: FloatArray, bound: FloatArray) -> tuple[FloatArray, str]:
         Px = P.T[self._upper]
@@ -192,3 +206,14 @@ class BezierSmoother:
         if x.shape != (self._nvar,) or not np.all(np.isfinite(x)):
             raise FloatingPointError(f"Bezier QP failed: {status}")
         return x, status
+
+
+def _solve_spd(H: FloatArray, rhs: FloatArray) -> FloatArray | None:
+    """H x = rhs for the normal equations' symmetric positive definite H (Cholesky, LAPACK's dposv),
+    or None when H is singular or the result not finite. A quarter of np.linalg.solve's call overhead,
+    which is most of the time for a 4x4 system."""
+    _, x, info = lapack.dposv(H, rhs)
+    if info != 0 or not np.isfinite(x).all():
+        return None
+    out: FloatArray = x
+    return out

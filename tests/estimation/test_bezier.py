@@ -24,6 +24,19 @@ def test_bernstein_rows_sum_to_one_and_differences_shape() -> None:
     assert d1.shape == (4, 5) and d2.shape == (3, 5)
 
 
+@pytest.mark.parametrize("order", [2, 3, 5, 12])
+def test_fit_rows_are_the_bernstein_polynomials_and_weights_halve_per_half_life(order: int) -> None:
+    t, uv, now = _data()
+    smoother = BezierSmoother(BezierSettings(order, 0.25, 1e6, 1e9))
+    B, w, _, span, _ = smoother.problem(t, uv, now)
+    tau = (t - t[0]) / (now - t[0])
+    # The change of basis from powers loses a few digits at high order (2.5e-12 at 12): far below pixels.
+    np.testing.assert_allclose(B, bernstein_matrix(tau, order), atol=1e-10)
+    assert span == pytest.approx((now - t[0]) / 1e6)
+    assert w[-1] == pytest.approx(0.5 ** ((now - t[-1]) / 0.25e6))
+    assert w[0] / w[50] == pytest.approx(0.5 ** ((t[50] - t[0]) / 0.25e6))
+
+
 def test_unconstrained_fit_equals_weighted_least_squares() -> None:
     t, uv, now = _data()
     smoother = _loose()
