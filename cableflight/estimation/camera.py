@@ -7,7 +7,7 @@ the attachment point in B, Eq. 10 reads |z R_BC r + p| = l, a quadratic a z^2 + 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -76,6 +76,16 @@ class CableGeometry:
     R_BC: FloatArray
     p_B: FloatArray  # camera centre minus attachment point, in B
     length_m: float
+    # R_BC and p_B as floats, for the per-update path in scalar arithmetic (see _depth_terms).
+    _R: tuple[tuple[float, float, float], ...] = field(init=False, repr=False, compare=False)
+    _p: tuple[float, float, float] = field(init=False, repr=False, compare=False)
+    _Rp: tuple[float, float, float] = field(init=False, repr=False, compare=False)  # (R_BC column k) . p_B
+
+    def __post_init__(self) -> None:
+        R = np.asarray(self.R_BC, dtype=float)
+        object.__setattr__(self, "_R", tuple(tuple(float(x) for x in row) for row in R))
+        object.__setattr__(self, "_p", tuple(float(x) for x in self.p_B))
+        object.__setattr__(self, "_Rp", tuple(float(x) for x in R.T @ self.p_B))
 
     @classmethod
     def from_config(cls, config: Config, length_m: float | None = None) -> CableGeometry:
@@ -128,37 +138,38 @@ class CableGeometry:
         n_B_dot = (x_C_dot @ self.R_BC.T) / self.length_m
         return n_B, n_B_dot
 
-    def _depth_terms(self, u: float, v: float) -> tuple[float, float, float, float, FloatArray, float]:
-        """For one pixel: the ray's (rx, ry), the quadratic's a and b, R_BC r, and z = h(u, v) (NaN
-        where the ray misses the sphere), in scalar arithmetic."""
-        cam = self.camera
+    def _depth_terms(self, u: float, v: float) -> tuple[float, float, float, float, float]:
+        """For one pixel: the ray's (rx, ry), the quadratic's a and b, and z = h(u, v) (NaN where the
+        ray misses the sphere), in scalar arithmetic."""
+        cam, (Rp0, Rp1, Rp2), (p0, p1, p2) = self.camera, self._Rp, self._p
         rx, ry = (u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy
-        Rr = self.R_BC[:, 0] * rx + self.R_BC[:, 1] * ry + self.R_BC[:, 2]
         a = rx * rx + ry * ry + 1.0
-        b = float(Rr @ self.p_B)
-        disc = b * b - a * (float(self.p_B @ self.p_B) - self.length_m**2)
+        b = Rp0 * rx + Rp1 * ry + Rp2  # (R_BC r) . p_B
+        disc = b * b - a * (p0 * p0 + p1 * p1 + p2 * p2 - self.length_m**2)
         z = (-b + math.sqrt(disc)) / a if disc >= 0.0 else math.nan
-        return rx, ry, a, b, Rr, z
+        return rx, ry, a, b, z
 
     def depth_at(self, u: float, v: float) -> float:
         """h(u, v) for one pixel in scalar arithmetic (NaN where the ray misses the sphere)."""
-        return self._depth_terms(u, v)[5]
+        return self._depth_terms(u, v)[4]
 
     def cable_in_body_at(self, u: float, v: float, u_dot: float, v_dot: float) -> tuple[FloatArray, FloatArray]:
         """cable_in_body for one pixel, in scalar arithmetic (the per-update path; numpy's per-call
         overhead dominates for a single point). Same equations, checked against it in the tests."""
-        rx, ry, a, b, Rr, z = self._depth_terms(u, v)
+        rx, ry, a, b, z = self._depth_terms(u, v)
         if math.isnan(z):
             nan = np.full(3, np.nan)
             return nan, nan
-        cam, R, p = self.camera, self.R_BC, self.p_B
+        cam, R, (p0, p1, p2), L = self.camera, self._R, self._p, self.length_m
         dF_dz = 2.0 * (a * z + b)
-        h_u = -(z * z * 2.0 * rx / cam.fx + 2.0 * z * float(R[:, 0] @ p) / cam.fx) / dF_dz
-        h_v = -(z * z * 2.0 * ry / cam.fy + 2.0 * z * float(R[:, 1] @ p) / cam.fy) / dF_dz
+        h_u = -(z * z * 2.0 * rx + 2.0 * z * self._Rp[0]) / (cam.fx * dF_dz)
+        h_v = -(z * z * 2.0 * ry + 2.0 * z * self._Rp[1]) / (cam.fy * dF_dz)
         z_dot = h_u * u_dot + h_v * v_dot
-        n_B = (z * Rr + p) / self.length_m
-        x_C_dot = np.array([z_dot * rx + z * u_dot / cam.fx, z_dot * ry + z * v_dot / cam.fy, z_dot])
-        return n_B, (R @ x_C_dot) / self.length_m
+        x = (z * rx, z * ry, z)  # x_C
+        xd = (z_dot * rx + z * u_dot / cam.fx, z_dot * ry + z * v_dot / cam.fy, z_dot)  # its rate
+        n_B = [(r[0] * x[0] + r[1] * x[1] + r[2] * x[2] + pk) / L for r, pk in zip(R, (p0, p1, p2), strict=True)]
+        n_B_dot = [(r[0] * xd[0] + r[1] * xd[1] + r[2] * xd[2]) / L for r in R]
+        return np.array(n_B), np.array(n_B_dot)
 
     def attach_pixel_homogeneous(self) -> FloatArray:
         """The attachment point projected to the image in homogeneous form (its z says in front or behind)."""

@@ -32,6 +32,8 @@ class CableDetection:
     members: npt.NDArray[np.intp]
     line: CableLine
     end: FloatArray
+    members_along: FloatArray  # the members' coordinates along the line
+    end_along: float  # the end's
 
 
 def _detect_from_seed(
@@ -55,16 +57,18 @@ def _detect_from_seed(
     if near.size < settings.min_cluster_size:
         return None
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
-    s_end = _lower_end(line, cloud.u[near], cloud.v[near], seed_end, settings, predicted_uv)
-    members = near[line.along(cloud.u[near], cloud.v[near]) <= s_end + 1e-9]
+    near_along = line.along(cloud.u[near], cloud.v[near])
+    s_end = _lower_end(line, near_along, seed_end, settings, predicted_uv)
+    within = near_along <= s_end + 1e-9
+    members = near[within]
     if members.size < settings.min_cluster_size:
         return None  # the refitted line's support lies beyond a gap from the seed: not one cable
     end = line.origin + s_end * line.direction
-    return CableDetection(cloud, members, line, end)
+    return CableDetection(cloud, members, line, end, near_along[within], s_end)
 
 
 def _lower_end(
-    line: CableLine, u: FloatArray, v: FloatArray, start: float, settings: EstimatorConfig,
+    line: CableLine, along: FloatArray, start: float, settings: EstimatorConfig,
     predicted_uv: tuple[float, float] | None,
 ) -> float:
     """Where the walk along the line from `start` ends: over gaps up to line_max_gap_px, or, given a
@@ -77,11 +81,10 @@ def _lower_end(
     25-50 px short of it (seed 3). A single gap trades one for the other; the track decides between them.
     """
     if predicted_uv is None:
-        return lower_end(line, u, v, start, settings.line_max_gap_px)
-    gaps = np.array([settings.line_max_gap_px, settings.line_short_gap_px, settings.line_long_gap_px])
-    ends = lower_ends(line, u, v, start, gaps)
-    p = np.asarray(predicted_uv)
-    s_pred = float(line.along(p[:1], p[1:])[0])
+        return lower_end(along, start, settings.line_max_gap_px)
+    gaps = (settings.line_max_gap_px, settings.line_short_gap_px, settings.line_long_gap_px)
+    ends = lower_ends(along, start, np.array(gaps))
+    s_pred = line.along_at(*predicted_uv)
     return float(ends[int(np.argmin(np.abs(ends - s_pred)))])  # ties keep the usual gap (first)
 
 
@@ -132,10 +135,9 @@ def track_cable(
         return None
     # Without the polarity filter the load's own silhouette is in the band too, so the end along the line
     # is not measured here: the line is, and the end is the prediction moved onto it.
-    p = np.asarray(predicted_uv)
-    s_end = float(line.along(p[:1], p[1:])[0])
+    s_end = line.along_at(*predicted_uv)
     # Every voxel in the band supports the line (the load's own voxels beyond the end included).
-    return CableDetection(cloud, idx, line, line.origin + s_end * line.direction)
+    return CableDetection(cloud, idx, line, line.origin + s_end * line.direction, line.along(u, v), s_end)
 
 
 def near_prediction(end: FloatArray, predicted_uv: tuple[float, float] | None, gate_px: float) -> bool:

@@ -40,6 +40,10 @@ class CableLine:
         out: FloatArray = (u - self.origin[0]) * self.direction[0] + (v - self.origin[1]) * self.direction[1]
         return out
 
+    def along_at(self, u: float, v: float) -> float:
+        """along() of one point, in scalar arithmetic."""
+        return float((u - self.origin[0]) * self.direction[0] + (v - self.origin[1]) * self.direction[1])
+
     def across(self, u: FloatArray, v: FloatArray) -> FloatArray:
         """Signed distance of points from the line, in pixels."""
         out: FloatArray = -(u - self.origin[0]) * self.direction[1] + (v - self.origin[1]) * self.direction[0]
@@ -53,38 +57,37 @@ def fit_line_through(attach_h: FloatArray, u: FloatArray, v: FloatArray, weight:
     camera's plane) every line has the direction a's, and only the offset is fitted.
     """
     total = float(weight.sum())
-    if abs(attach_h[2]) < 1e-9 * max(1.0, float(np.hypot(attach_h[0], attach_h[1]))):
+    if abs(attach_h[2]) < 1e-9 * max(1.0, math.hypot(float(attach_h[0]), float(attach_h[1]))):
         d = attach_h[:2] / np.hypot(attach_h[0], attach_h[1])
         centre = np.array([float(weight @ u) / total, float(weight @ v) / total])
         across = -(u - centre[0]) * d[1] + (v - centre[1]) * d[0]
         # The load lies towards a's direction (the limit of the behind-the-camera case).
         return CableLine(centre, d, math.sqrt(float(weight @ (across * across)) / total))
-    a = attach_h[:2] / attach_h[2]
-    du, dv = u - a[0], v - a[1]
-    suu, svv, suv = float(weight @ (du * du)), float(weight @ (dv * dv)), float(weight @ (du * dv))
+    a0, a1 = float(attach_h[0] / attach_h[2]), float(attach_h[1] / attach_h[2])
+    du, dv = u - a0, v - a1
+    wdu, wdv = weight * du, weight * dv
+    suu, svv, suv = float(wdu @ du), float(wdv @ dv), float(wdu @ dv)
     angle = 0.5 * math.atan2(2.0 * suv, suu - svv)
-    d = np.array([math.cos(angle), math.sin(angle)])
+    c, s = math.cos(angle), math.sin(angle)
     # The smaller eigenvalue of the second-moment matrix is the weighted sum of squared distances.
     smallest = 0.5 * (suu + svv) - math.hypot(0.5 * (suu - svv), suv)
     rms = math.sqrt(max(smallest, 0.0) / total)
     # Orient d from a towards the points; then towards the load means back towards a when A is behind.
-    mean_along = float(weight @ (du * d[0] + dv * d[1])) / total
-    if mean_along < 0:
-        d = -d
-    if attach_h[2] < 0:
-        d = -d
-    return CableLine(a, d, rms)
+    if (c * float(wdu.sum()) + s * float(wdv.sum()) < 0) != (attach_h[2] < 0):
+        c, s = -c, -s
+    return CableLine(np.array([a0, a1]), np.array([c, s]), rms)
 
 
-def lower_end(line: CableLine, u: FloatArray, v: FloatArray, start: float, max_gap_px: float) -> float:
+def lower_end(along: FloatArray, start: float, max_gap_px: float) -> float:
     """The along-line coordinate of the lower end: from `start`, step towards the load over supported
-    points as long as no gap between consecutive ones exceeds max_gap_px."""
-    return float(lower_ends(line, u, v, start, np.array([max_gap_px]))[0])
+    points (their coordinates along the line) as long as no gap between consecutive ones exceeds
+    max_gap_px."""
+    return float(lower_ends(along, start, np.array([max_gap_px]))[0])
 
 
-def lower_ends(line: CableLine, u: FloatArray, v: FloatArray, start: float, max_gaps_px: FloatArray) -> FloatArray:
+def lower_ends(along: FloatArray, start: float, max_gaps_px: FloatArray) -> FloatArray:
     """lower_end for several largest gaps at once (one sort of the points)."""
-    s = np.sort(line.along(u, v))
+    s = np.sort(along)
     ahead = s[s > start]
     out = np.full(max_gaps_px.shape, start)
     if ahead.size == 0:

@@ -125,6 +125,9 @@ class CableEstimator:
             )
         )
         self._attach_h = self.geometry.attach_pixel_homogeneous()
+        self._p_C = self.geometry.p_B @ self.geometry.R_BC
+        cam = self.geometry.camera
+        self._focal, self._centre = np.array([cam.fx, cam.fy]), np.array([cam.cx, cam.cy])
         self.history = DetectionHistory(est.bezier_points)
         self._misses = 0
         self._last: tuple[float, float] | None = None
@@ -194,7 +197,7 @@ class CableEstimator:
         if not tracked:
             self._last_seen = self._last
         u, v = self._load_centre(end, line)
-        t_us = self._end_time(found.cloud, members, line, end)
+        t_us = self._end_time(found)
         self.last_measurement = CableMeasurement(
             min(t_us, t_now_us), float(u), float(v), int(members.size), line
         )
@@ -226,19 +229,16 @@ class CableEstimator:
         self._tentative = []
         return True
 
-    def _end_time(
-        self, cloud: VoxelCloud, members: npt.NDArray[np.intp], line: CableLine, end: FloatArray
-    ) -> int:
+    def _end_time(self, found: CableDetection) -> int:
         """When the end was where it was seen: the mean time of the centroids near it. The window's
         extreme along the line is its most advanced position, which is not the window's mean time."""
-        s_end = float(line.along(end[:1], end[1:])[0])
         reach = END_TIME_REACH * max(self.spec.voxel_u, self.spec.voxel_v)
-        near = members[line.along(cloud.u[members], cloud.v[members]) >= s_end - reach]
+        near = found.members[found.members_along >= found.end_along - reach]
         if near.size == 0:
-            near = members
-        w = cloud.count[near]
+            near = found.members
+        w = found.cloud.count[near]
         total = float(w.sum())
-        return round(float(cloud.t_us[near] @ w) / total) if total > 0 else round(float(cloud.t_us.max()))
+        return round(float(found.cloud.t_us[near] @ w) / total) if total > 0 else round(float(found.cloud.t_us.max()))
 
     def _remember(self, m: CableMeasurement, attitude: AttitudeSource) -> None:
         """Store the detection as a direction in W (Eq. 10-11 through the attitude when it was seen)."""
@@ -246,18 +246,18 @@ class CableEstimator:
         if newest is not None and m.t_us <= newest:
             return
         n_B, _ = self.geometry.cable_in_body_at(m.u, m.v, 0.0, 0.0)
-        if not np.all(np.isfinite(n_B)):
+        if not np.isfinite(n_B).all():
             return
         quality = min(1.0, m.cluster_size / QUALITY_FULL_SIZE)
         self.history.append(m.t_us, attitude.rotation(m.t_us) @ n_B, quality)
 
     def _pixels_now(self, R_WB_now: FloatArray) -> FloatArray:
         """Where the stored directions would appear to the camera posed as it is now, shape (N, 2)."""
-        n_W = self.history.directions()
-        x_B = self.geometry.length_m * (n_W @ R_WB_now) - self.geometry.p_B
-        x_C = x_B @ self.geometry.R_BC
-        cam = self.geometry.camera
-        return np.column_stack([cam.fx * x_C[:, 0] / x_C[:, 2] + cam.cx, cam.fy * x_C[:, 1] / x_C[:, 2] + cam.cy])
+        g = self.geometry
+        # x_C = R_BC^T (l R_WB^T n_W - p_B) for every stored n_W, as rows.
+        x_C = self.history.directions() @ (g.length_m * (R_WB_now @ g.R_BC)) - self._p_C
+        out: FloatArray = x_C[:, :2] / x_C[:, 2:] * self._focal + self._centre
+        return out
 
     def _estimate(
         self,

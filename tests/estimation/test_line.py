@@ -41,6 +41,6 @@ def test_lower_end_stops_at_a_gap() -> None:
     line = fit_line_through(np.array([0.0, 0.0, 1.0]), *_points_on(a, 0.0, np.array([10.0, 20.0])), np.ones(2))
     s = np.array([10.0, 15.0, 20.0, 40.0, 44.0, 90.0])  # a 46 px gap before the last point
     u, v = _points_on(a, 0.0, s)
-    assert lower_end(line, u, v, start=20.0, max_gap_px=25.0) == pytest.approx(44.0)
-    assert lower_end(line, u, v, start=20.0, max_gap_px=10.0) == pytest.approx(20.0)
-    assert lower_end(line, u, v, start=95.0, max_gap_px=25.0) == pytest.approx(95.0)
+    assert lower_end(line.along(u, v), start=20.0, max_gap_px=25.0) == pytest.approx(44.0)
+    assert lower_end(line.along(u, v), start=20.0, max_gap_px=10.0) == pytest.approx(20.0)
+    assert lower_end(line.along(u, v), start=95.0, max_gap_px=25.0) == pytest.approx(95.0)
