@@ -44,18 +44,19 @@ def connected_labels(n: int, i: IntArray, j: IntArray) -> IntArray:
     cable), and no sparse-matrix set-up, which costs more than the search at these sizes.
     """
     parent = np.arange(n, dtype=np.int64)
+    ri, rj = i, j  # every node is its own root before the first round
     while i.size:
-        ri, rj = parent[i], parent[j]
-        differ = ri != rj
-        if not differ.any():
-            break
-        i, j, ri, rj = i[differ], j[differ], ri[differ], rj[differ]
         np.minimum.at(parent, np.maximum(ri, rj), np.minimum(ri, rj))
         while True:
             jumped = parent[parent]
             if (jumped == parent).all():
                 break
             parent = jumped
+        ri, rj = parent[i], parent[j]
+        differ = ri != rj
+        if not differ.any():
+            break
+        i, j, ri, rj = i[differ], j[differ], ri[differ], rj[differ]
     return parent
 
 

@@ -39,7 +39,7 @@ class CableDetection:
 def _detect_from_seed(
     cloud: VoxelCloud,
     labels: npt.NDArray[np.int64],
-    sizes: npt.NDArray[np.int64],
+    piece_size: npt.NDArray[np.int64],
     seed: npt.NDArray[np.intp],
     settings: EstimatorConfig,
     attach_h: FloatArray,
@@ -49,11 +49,11 @@ def _detect_from_seed(
     line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
     if line.rms_px > settings.line_support_px:
         return None  # not a line through the attachment point: something on the ground
-    near = _along_line(cloud, labels, sizes, line, settings.line_support_px)
+    near = _along_line(cloud, labels, piece_size, line, settings.line_support_px)
     if near.size < settings.min_cluster_size:
         return None
     line = fit_line_through(attach_h, cloud.u[near], cloud.v[near], cloud.count[near])
-    near = _along_line(cloud, labels, sizes, line, settings.line_support_px)
+    near = _along_line(cloud, labels, piece_size, line, settings.line_support_px)
     if near.size < settings.min_cluster_size:
         return None
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
@@ -91,19 +91,19 @@ def _lower_end(
 def _along_line(
     cloud: VoxelCloud,
     labels: npt.NDArray[np.int64],
-    size: npt.NDArray[np.int64],
+    piece_size: npt.NDArray[np.int64],
     line: CableLine,
     band_px: float,
 ) -> npt.NDArray[np.intp]:
     """Centroids in the band around the line whose cluster lies mostly in it: pieces of the cable.
+    piece_size is a cluster's size, or more than any band holds for clusters too small to be pieces.
 
     A lone centroid or a cluster that only crosses the band (texture on the ground) does not count;
     outdoors the ground leaves isolated mixed voxels everywhere, some of them on the line's extension.
     """
     in_band = np.abs(line.across(cloud.u, cloud.v)) <= band_px
-    inside = np.bincount(labels[in_band], minlength=size.size)
-    aligned = (size >= 2) & (2 * inside >= size)
-    return np.flatnonzero(in_band & aligned[labels])
+    inside = np.bincount(labels[in_band], minlength=piece_size.size)
+    return np.flatnonzero(in_band & (2 * inside >= piece_size)[labels])
 
 
 def track_cable(
@@ -172,10 +172,12 @@ def select_cable(
         return None
     sizes = np.bincount(labels)
     big = np.flatnonzero(sizes >= settings.min_cluster_size)
+    # A lone centroid is never a piece of the cable: it needs more than the whole cloud in the band.
+    piece_size = np.where(sizes >= 2, sizes, 2 * labels.size + 1)
     largest: CableDetection | None = None
     for label in big[np.argsort(-sizes[big], kind="stable")]:
         seed = np.flatnonzero(labels == label)
-        found = _detect_from_seed(cloud, labels, sizes, seed, settings, attach_h, predicted_uv)
+        found = _detect_from_seed(cloud, labels, piece_size, seed, settings, attach_h, predicted_uv)
         if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
             continue
         if largest is None:

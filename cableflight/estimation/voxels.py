@@ -24,6 +24,7 @@ __all__ = ["VoxelCloud", "VoxelGridSpec", "VoxelWindow", "voxelize"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
+U16Array = npt.NDArray[np.uint16]
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,9 +121,9 @@ class VoxelWindow:
         oldest_kept = t_now_us - self.spec.window_us
         if events.shape[0]:
             first = int(np.searchsorted(events["t"], oldest_kept, side="right"))
-            kept = _on_sensor(events[first:], self.spec) if first < events.shape[0] else events[:0]
-            if kept.shape[0]:
-                self._add(_Chunk(kept, self.spec))
+            columns = _on_sensor(events[first:], self.spec) if first < events.shape[0] else None
+            if columns is not None:
+                self._add(_Chunk(*columns, self.spec))
         self._expire(oldest_kept)
 
     def _add(self, chunk: _Chunk) -> None:
@@ -180,11 +181,20 @@ class VoxelWindow:
         )
 
 
-def _on_sensor(events: EventArray, spec: VoxelGridSpec) -> EventArray:
-    """The events inside the sensor: a file made for a larger one must not write into other voxels' cells."""
-    if int(events["x"].max()) < spec.width and int(events["y"].max()) < spec.height:
-        return events
-    return events[(events["x"] < spec.width) & (events["y"] < spec.height)]
+def _on_sensor(
+    events: EventArray, spec: VoxelGridSpec
+) -> tuple[IntArray, U16Array, U16Array, npt.NDArray[np.uint8]] | None:
+    """The events' columns, contiguous and inside the sensor (None if none is).
+
+    Structured fields are strided views: each column is copied once (the events may live in a ring
+    that is overwritten before they leave the window). A file made for a larger sensor must not write
+    into other voxels' cells.
+    """
+    t, x, y, p = events["t"].astype(np.int64), events["x"].copy(), events["y"].copy(), events["p"].copy()
+    if int(x.max()) >= spec.width or int(y.max()) >= spec.height:
+        inside = (x < spec.width) & (y < spec.height)
+        t, x, y, p = t[inside], x[inside], y[inside], p[inside]
+    return (t, x, y, p) if t.shape[0] else None
 
 
 # Rows of the sums: event count, ON count, sums of x, y and of t minus the start of its time bin (kept
@@ -199,11 +209,8 @@ class _Chunk:
 
     __slots__ = ("bins", "bounds", "cell", "first_bin", "p", "plane", "start", "start_us", "sums", "t", "x", "y")
 
-    def __init__(self, events: EventArray, spec: VoxelGridSpec) -> None:
-        # Structured fields are strided views: copy each column once into a contiguous array (the events
-        # may live in a ring that is overwritten before this chunk leaves the window).
-        t = events["t"].astype(np.int64)
-        self.t, self.x, self.y, self.p = t, events["x"].copy(), events["y"].copy(), events["p"].copy()
+    def __init__(self, t: IntArray, x: U16Array, y: U16Array, p: npt.NDArray[np.uint8], spec: VoxelGridSpec) -> None:
+        self.t, self.x, self.y, self.p = t, x, y, p
         self.plane = spec.grid_u * spec.grid_v
         # t is sorted, so the events of each time bin are a slice, found by bisection: no per-event
         # division, and each bin is summed into its own plane.
@@ -212,7 +219,12 @@ class _Chunk:
         self.start_us = (first + np.arange(self.bins, dtype=np.int64)) * spec.voxel_us
         inner = np.searchsorted(t, self.start_us[1:], side="left")
         self.bounds = np.concatenate([[0], inner, [t.shape[0]]])
-        self.cell = (self.x // spec.voxel_u).astype(np.int64) * spec.grid_v + self.y // spec.voxel_v
+        # In the events' uint16 while the plane's cell numbers fit it: integer division of uint16 is
+        # several times faster than of int64.
+        column = x // spec.voxel_u
+        if self.plane > 2**16:
+            column = column.astype(np.intp)
+        self.cell = (column * spec.grid_v + y // spec.voxel_v).astype(np.intp)
         self.start = 0
         self.sums = self.sums_of(0, t.shape[0])
 

@@ -82,3 +82,22 @@ def test_events_outside_the_sensor_are_dropped_not_written_into_other_voxels() -
     assert len(window) == 2 and len(cloud) == 1
     np.testing.assert_allclose([cloud.u[0], cloud.v[0], cloud.count[0]], [1.5, 1.0, 2.0])
     assert len(window.mixed_voxels()) == 1
+
+
+def test_a_grid_of_more_cells_than_uint16_holds_keeps_every_voxel_apart() -> None:
+    # 1 x 1 px voxels over the DAVIS 346: 89 960 cells a plane, past uint16's 65 536.
+    spec = VoxelGridSpec(width=346, height=260, voxel_u=1, voxel_v=1, voxel_us=5_000, window_us=25_000)
+    rng = np.random.default_rng(3)
+    n = 4000
+    events = make_events(np.sort(rng.integers(0, 4_000, n)), rng.integers(0, 346, n), rng.integers(0, 260, n),
+                         rng.integers(0, 2, n))
+    window = VoxelWindow(spec)
+    window.advance(events, 4_000)
+    got, expected = window.all_voxels(), voxelize(spec, events)
+    key_e = (expected.cell_t * 1000 + expected.cell_u) * 1000 + expected.cell_v
+    key_g = (got.cell_t * 1000 + got.cell_u) * 1000 + got.cell_v
+    oe, og = np.argsort(key_e), np.argsort(key_g)
+    np.testing.assert_array_equal(key_e[oe], key_g[og])
+    np.testing.assert_allclose(got.u[og], expected.u[oe])
+    np.testing.assert_allclose(got.v[og], expected.v[oe])
+    assert int(got.cell_u.max()) > 255 and int(got.cell_v.max()) > 255 - 6
