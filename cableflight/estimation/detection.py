@@ -183,11 +183,26 @@ def select_cable(
         if largest is None:
             largest = found
         if near_prediction(found.end, predicted_uv, settings.gate_px):
-            # A far larger line elsewhere means the prediction itself went astray: take that one.
-            return largest if largest.members.size > DOMINANT_RATIO * found.members.size else found
+            # A far larger line elsewhere means the prediction itself went astray: take that one, unless
+            # this end lies on it (the same cable, its load end cut off by a quiet stretch).
+            if largest.members.size > DOMINANT_RATIO * found.members.size and not _on_line(found, largest, settings):
+                return largest
+            return found
     if largest is not None and _dominant(largest, labels, sizes, settings):
         return largest
     return None
+
+
+def _on_line(found: CableDetection, other: CableDetection, settings: EstimatorConfig) -> bool:
+    """found's end lies in the band of other's line, beyond other's end (towards the load).
+
+    At a turning point the part of the cable near the camera can still make many mixed-polarity voxels
+    while the load's end, the slowest part of it in the image, makes few, and a quiet stretch no walk
+    bridges (120 px in outdoor seed 1's last 50 ms) splits them: the near part then outweighs the
+    load's end by far without being a different line.
+    """
+    u, v = float(found.end[0]), float(found.end[1])
+    return abs(other.line.across_at(u, v)) <= settings.line_support_px and other.line.along_at(u, v) > other.end_along
 
 
 def _dominant(

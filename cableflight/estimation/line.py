@@ -44,6 +44,10 @@ class CableLine:
         """along() of one point, in scalar arithmetic."""
         return float((u - self.origin[0]) * self.direction[0] + (v - self.origin[1]) * self.direction[1])
 
+    def across_at(self, u: float, v: float) -> float:
+        """across() of one point, in scalar arithmetic."""
+        return float(-(u - self.origin[0]) * self.direction[1] + (v - self.origin[1]) * self.direction[0])
+
     def across(self, u: FloatArray, v: FloatArray) -> FloatArray:
         """Signed distance of points from the line, in pixels."""
         out: FloatArray = -(u - self.origin[0]) * self.direction[1] + (v - self.origin[1]) * self.direction[0]

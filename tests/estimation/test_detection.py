@@ -6,8 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cableflight.config import EstimatorConfig
-from cableflight.estimation.detection import _lower_end
+from cableflight.estimation.detection import _lower_end, select_cable
 from cableflight.estimation.line import CableLine, lower_end, lower_ends
+from cableflight.estimation.voxels import VoxelCloud
 
 # The x axis as the cable's line, pointing towards the load.
 LINE = CableLine(np.array([0.0, 0.0]), np.array([1.0, 0.0]))
@@ -43,3 +44,46 @@ def test_lower_ends_equals_lower_end_gap_by_gap(s: list[float], start: float, ga
     together = lower_ends(LINE.along(u, v), start, np.array(gaps))
     one_by_one = [lower_end(LINE.along(u, v), start, g) for g in gaps]
     np.testing.assert_allclose(together, one_by_one)
+
+
+# The attachment point projects above the image and lies behind the camera (the downward mount): the
+# visible cable runs up the image from its bottom edge and the load is its end nearest the top.
+ATTACH_H = np.array([-173.0, 245.0, -1.0])
+
+
+def _cloud(pieces: list[tuple[np.ndarray, np.ndarray]]) -> tuple[VoxelCloud, np.ndarray]:
+    """Mixed-polarity centroids in clusters (u, v): one label per piece, the index of its first point."""
+    u = np.concatenate([p[0] for p in pieces]).astype(float)
+    v = np.concatenate([p[1] for p in pieces]).astype(float)
+    starts = np.cumsum([0] + [p[0].size for p in pieces[:-1]])
+    labels = np.repeat(starts, [p[0].size for p in pieces]).astype(np.int64)
+    n = u.size
+    ones, zeros = np.ones(n), np.zeros(n, dtype=np.int64)
+    return VoxelCloud(u, v, np.full(n, 1000.0), 0.5 * ones, 2 * ones, zeros, zeros, zeros), labels
+
+
+def _through_attach(v: np.ndarray, du_per_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Points at heights v on a line through the attachment point's image, tilted by du_per_px."""
+    return 173.0 + du_per_px * (v + 245.0), v
+
+
+def test_the_load_end_beyond_a_quiet_stretch_of_the_same_line_is_kept() -> None:
+    # At a turning point: the cable near the camera (v 200-250) busy, the load's end (v 100-112) barely
+    # seen, 88 px of quiet between them. The load end's own line is off by a noise-sized angle: its end
+    # lies 3.5 px from the busy line, the busy line 4.5 px and more from its. The prediction is at the load.
+    near_part = _through_attach(np.arange(200.0, 251.0, 2.0))
+    load_end = _through_attach(np.arange(100.0, 113.0, 2.0), 0.01)
+    cloud, labels = _cloud([near_part, load_end])
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (176.0, 103.0), 346, 260)
+    assert found is not None
+    np.testing.assert_allclose(found.end, [173.0 + 0.01 * 345.0, 100.0], atol=0.05)
+
+
+def test_a_far_larger_line_elsewhere_still_takes_over_from_the_prediction() -> None:
+    # The same busy line, and near the prediction a small cluster on another line through the
+    # attachment point (30 px across at v = 100): the prediction went astray, the large line wins.
+    cable, stray = _through_attach(np.arange(120.0, 251.0, 2.0)), _through_attach(np.arange(100.0, 113.0, 2.0), 0.087)
+    cloud, labels = _cloud([cable, stray])
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (float(stray[0][0]), 103.0), 346, 260)
+    assert found is not None
+    np.testing.assert_allclose(found.end, [173.0, 120.0], atol=1e-6)
