@@ -17,7 +17,7 @@ from cableflight.config import EstimatorConfig
 from cableflight.estimation.line import CableLine, fit_line_through, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
-__all__ = ["CableDetection", "near_prediction", "select_cable", "track_cable"]
+__all__ = ["CableDetection", "HeldEnd", "near_prediction", "select_cable", "track_cable"]
 
 FloatArray = npt.NDArray[np.float64]
 # A line this many times larger than every other cluster may re-acquire the cable away from its prediction.
@@ -34,6 +34,16 @@ class CableDetection:
     end: FloatArray
     members_along: FloatArray  # the members' coordinates along the line
     end_along: float  # the end's
+    held: bool = False  # the end was not seen but held where the cable's load end went quiet
+
+
+@dataclass(frozen=True, slots=True)
+class HeldEnd:
+    """Where the track last saw the load end, and how far short of it a seen end may fall before the
+    end counts as gone quiet (what the end can have moved since, plus the short gap)."""
+
+    uv: tuple[float, float]
+    allowance_px: float
 
 
 def _detect_from_seed(
@@ -44,6 +54,7 @@ def _detect_from_seed(
     settings: EstimatorConfig,
     attach_h: FloatArray,
     predicted_uv: tuple[float, float] | None,
+    held: HeldEnd | None,
 ) -> CableDetection | None:
     """Line through a from the seed cluster, support from clusters lying along it, then the lower end."""
     line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
@@ -59,12 +70,29 @@ def _detect_from_seed(
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
     near_along = line.along(cloud.u[near], cloud.v[near])
     s_end = _lower_end(line, near_along, seed_end, settings, predicted_uv)
+    if held is not None and _gone_quiet(line, near_along, s_end, held):
+        s_held = line.along_at(*held.uv)
+        return CableDetection(cloud, near, line, line.origin + s_held * line.direction, near_along, s_held, True)
     within = near_along <= s_end + 1e-9
     members = near[within]
     if members.size < settings.min_cluster_size:
         return None  # the refitted line's support lies beyond a gap from the seed: not one cable
     end = line.origin + s_end * line.direction
     return CableDetection(cloud, members, line, end, near_along[within], s_end)
+
+
+def _gone_quiet(line: CableLine, along: FloatArray, s_end: float, held: HeldEnd) -> bool:
+    """The walk ended short of the held end by more than the end can have moved, with nothing at all
+    beyond it: the line is the cable's, its load end has gone quiet.
+
+    At a turning point the load's end of the cable is the slowest part of it in the image and its
+    mixed-polarity voxels die out first, while the part near the camera still shows the line: the seen
+    end jumps 34-45 px short in one update and stays there for 70-140 ms (outdoor seeds 7 and 9, theta_L
+    10-15 deg off). Ground texture past the load, the other way an end goes wrong along the line, leaves
+    support beyond the end; this leaves none. An end moving away at up to Eq. 8's speed is not held
+    (indoors, with nothing ever beyond the end, a hold without that bound kept a moving end 45 px back).
+    """
+    return line.along_at(*held.uv) - s_end > held.allowance_px and not bool((along > s_end).any())
 
 
 def _lower_end(
@@ -160,13 +188,15 @@ def select_cable(
     predicted_uv: tuple[float, float] | None,
     width: int,
     height: int,
+    held: HeldEnd | None = None,
 ) -> CableDetection | None:
     """The cable: grown from the largest cluster that lies on a line through the attachment point and
     whose lower end lies within the gate of the prediction.
 
     Without a prediction (start, or the cable lost for long), the gate is open. This is the paper's
     "checks between consecutive clusters": a similar-looking object on the ground may be larger for a
-    moment, but it is not where the cable was a few milliseconds ago.
+    moment, but it is not where the cable was a few milliseconds ago. Given `held` (where an established
+    track last saw the end), a line whose load end has gone quiet keeps its end there.
     """
     if labels.size == 0:
         return None
@@ -177,7 +207,7 @@ def select_cable(
     largest: CableDetection | None = None
     for label in big[np.argsort(-sizes[big], kind="stable")]:
         seed = np.flatnonzero(labels == label)
-        found = _detect_from_seed(cloud, labels, piece_size, seed, settings, attach_h, predicted_uv)
+        found = _detect_from_seed(cloud, labels, piece_size, seed, settings, attach_h, predicted_uv, held)
         if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
             continue
         if largest is None:

@@ -17,7 +17,7 @@ from cableflight.config import Config
 from cableflight.estimation.bezier import BezierSettings, BezierSmoother
 from cableflight.estimation.camera import CableGeometry
 from cableflight.estimation.clustering import ClusterMetric, GridClusterer
-from cableflight.estimation.detection import CableDetection, near_prediction, select_cable, track_cable
+from cableflight.estimation.detection import CableDetection, HeldEnd, near_prediction, select_cable, track_cable
 from cableflight.estimation.history import DetectionHistory
 from cableflight.estimation.line import CableLine
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec, VoxelWindow
@@ -133,6 +133,7 @@ class CableEstimator:
         self._last: tuple[float, float] | None = None
         # The end last seen by a mixed-polarity detection: where a cable that has stopped still is.
         self._last_seen: tuple[float, float] | None = None
+        self._last_seen_us = 0
         self._line: CableLine | None = None
         self._tentative: list[tuple[float, float]] = []
         self.last_measurement: CableMeasurement | None = None
@@ -174,9 +175,10 @@ class CableEstimator:
     ) -> CableMeasurement | None:
         predicted = self._prediction()
         found = select_cable(
-            cloud, labels, self.config.estimator, self._attach_h, predicted, self.spec.width, self.spec.height
+            cloud, labels, self.config.estimator, self._attach_h, predicted, self.spec.width, self.spec.height,
+            self._held_end(t_now_us) if predicted is not None else None,
         )
-        tracked = False
+        tracked = found is not None and found.held
         if found is None and self._line is not None and predicted is not None:
             # A cable that has stopped (a turning point, a still hover) is where it was last seen. The Bezier's
             # value now would extrapolate its last velocity, and fed back as the next measurement it drifted
@@ -195,13 +197,25 @@ class CableEstimator:
         self._misses = 0
         self._last = (float(end[0]), float(end[1]))  # until the Bezier gives a smoother prediction
         if not tracked:
-            self._last_seen = self._last
+            self._last_seen, self._last_seen_us = self._last, t_now_us
         u, v = self._load_centre(end, line)
         t_us = self._end_time(found)
         self.last_measurement = CableMeasurement(
             min(t_us, t_now_us), float(u), float(v), int(members.size), line
         )
         return self.last_measurement
+
+    def _held_end(self, t_now_us: int) -> HeldEnd | None:
+        """Where a quiet load end is held: the last end seen, once the Bezier's history is full.
+
+        Before that the track may still be on a wrong end (acquisition over ground texture in line with
+        the cable, outdoor seed 4's first 0.25 s), and holding it would keep it there.
+        """
+        if self._last_seen is None or len(self.history) < self.history.capacity:
+            return None
+        est = self.config.estimator
+        moved_px = est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
+        return HeldEnd(self._last_seen, est.line_short_gap_px + moved_px)
 
     def _load_centre(self, end: FloatArray, line: CableLine) -> tuple[float, float]:
         """The seen end, undistorted, stepped back along the line by the image radius of the load whose

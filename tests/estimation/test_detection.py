@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cableflight.config import EstimatorConfig
-from cableflight.estimation.detection import _lower_end, select_cable
+from cableflight.estimation.detection import HeldEnd, _lower_end, select_cable
 from cableflight.estimation.line import CableLine, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
@@ -87,3 +87,32 @@ def test_a_far_larger_line_elsewhere_still_takes_over_from_the_prediction() -> N
     found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (float(stray[0][0]), 103.0), 346, 260)
     assert found is not None
     np.testing.assert_allclose(found.end, [173.0, 120.0], atol=1e-6)
+
+
+def test_a_load_end_gone_quiet_is_held_where_it_was_last_seen() -> None:
+    # The load's end was seen at v = 150 an update ago; now only the part near the camera shows (v 190-250).
+    near_part = _through_attach(np.arange(190.0, 251.0, 2.0))
+    cloud, labels = _cloud([near_part])
+    held = HeldEnd((173.0, 150.0), allowance_px=SETTINGS.line_short_gap_px + 2.5)
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 151.0), 346, 260, held)
+    assert found is not None and found.held
+    np.testing.assert_allclose(found.end, [173.0, 150.0], atol=1e-6)
+    # Without an established track nothing is held: the end is the one seen.
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 151.0), 346, 260, None)
+    assert found is not None and not found.held
+    np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
+
+
+def test_an_end_that_moved_no_faster_than_it_can_or_has_support_beyond_is_not_held() -> None:
+    near_part = _through_attach(np.arange(190.0, 251.0, 2.0))
+    cloud, labels = _cloud([near_part])
+    # Last seen 40 px further 0.1 s ago: at 500 px/s it can have moved 50 px.
+    held = HeldEnd((173.0, 150.0), allowance_px=SETTINGS.line_short_gap_px + 50.0)
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 160.0), 346, 260, held)
+    assert found is not None and not found.held
+    np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
+    # Support beyond the end (ground texture in line, past a gap no walk bridges): the end is not quiet.
+    cloud, labels = _cloud([near_part, _through_attach(np.arange(100.0, 111.0, 2.0))])
+    held = HeldEnd((173.0, 150.0), allowance_px=SETTINGS.line_short_gap_px + 2.5)
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 140.0), 346, 260, held)
+    assert found is not None and not found.held
