@@ -91,6 +91,11 @@ def _gone_quiet(line: CableLine, along: FloatArray, s_end: float, held: HeldEnd)
     10-15 deg off). Ground texture past the load, the other way an end goes wrong along the line, leaves
     support beyond the end; this leaves none. An end moving away at up to Eq. 8's speed is not held
     (indoors, with nothing ever beyond the end, a hold without that bound kept a moving end 45 px back).
+
+    The line's angle about a is still measured; what is held is the end's place along it (the held end
+    projected onto the line). Requiring the held end to lie within the line's band as well made outdoor
+    seeds 13 and 14 worse (2.68 -> 3.73, 4.45 -> 7.27 deg): there the near part's line is a degree or
+    two off the end's, and the end's place along it is what the track needs kept.
     """
     return line.along_at(*held.uv) - s_end > held.allowance_px and not bool((along > s_end).any())
 
