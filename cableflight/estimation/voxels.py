@@ -120,7 +120,9 @@ class VoxelWindow:
         self._t_now = t_now_us
         oldest_kept = t_now_us - self.spec.window_us
         if events.shape[0]:
-            first = int(np.searchsorted(events["t"], oldest_kept, side="right"))
+            # Usually every new event is inside the window; searching a structured field copies it first.
+            old = int(events["t"][0]) <= oldest_kept
+            first = int(np.searchsorted(events["t"], oldest_kept, side="right")) if old else 0
             columns = _on_sensor(events[first:], self.spec) if first < events.shape[0] else None
             if columns is not None:
                 self._add(_Chunk(*columns, self.spec))
@@ -231,12 +233,13 @@ class _Chunk:
     def sums_of(self, lo: int, hi: int) -> FloatArray:
         """The sums of events lo:hi, one plane per bin: a bincount per row and bin, no scatter."""
         plane = self.plane
-        out = np.zeros((_SUMS, self.bins * plane))
+        out = np.empty((_SUMS, self.bins * plane))  # every block is written below
         for b in range(self.bins):
             a, z = max(lo, int(self.bounds[b])), min(hi, int(self.bounds[b + 1]))
-            if a >= z:
-                continue
             cell, block = self.cell[a:z], out[:, b * plane : (b + 1) * plane]
+            if a >= z:
+                block.fill(0.0)
+                continue
             block[_COUNT] = np.bincount(cell, minlength=plane)
             block[_ON] = np.bincount(cell, weights=self.p[a:z], minlength=plane)
             block[_X] = np.bincount(cell, weights=self.x[a:z], minlength=plane)
