@@ -91,7 +91,9 @@ class GridClusterer:
         self.metric = metric
         self._near = _NeighbourOffsets(spec, metric)
         nb, nv, nu = self._lookup_shape
-        self._lookup = np.full(nb * nv * nu, -1, dtype=np.int64)
+        # int32 (a window never holds 2^31 centroids): every update reads most of this grid, and at half the
+        # bytes more of it is still in cache after the other stages (clustering 150 -> 145 us per update).
+        self._lookup = np.full(nb * nv * nu, -1, dtype=np.int32)
         off = self._near.offsets
         self._offset_lin = (off[:, 2] * nv + off[:, 1]) * nu + off[:, 0]
 
@@ -114,11 +116,11 @@ class GridClusterer:
         # A padded dense grid: neighbour lookups never leave it, so no bounds checks are needed.
         lin = (bt * nv + (cloud.cell_v + rv)) * nu + (cloud.cell_u + ru)
         lookup = self._lookup
-        lookup[lin] = np.arange(n)
+        lookup[lin] = np.arange(n, dtype=np.int32)
         neighbour = lookup[lin[:, None] + self._offset_lin[None, :]].ravel()
         lookup[lin] = -1  # leave the grid empty for the next call: cheaper than refilling it
         pair = np.flatnonzero(neighbour >= 0)
-        i, j = pair // self._offset_lin.shape[0], neighbour[pair]
+        i, j = pair // self._offset_lin.shape[0], neighbour[pair].astype(np.intp)
         t_px = cloud.t_us * (self.metric.time_scale_px_per_ms / 1000.0)
         d2 = (cloud.u[i] - cloud.u[j]) ** 2 + (cloud.v[i] - cloud.v[j]) ** 2 + (t_px[i] - t_px[j]) ** 2
         keep = d2 <= self.metric.tolerance_px**2
