@@ -10,6 +10,11 @@ same machine load, so their ratio means something on a shared machine. A third r
 events three times faster (a busier scene) for the sustained rate. Prints a markdown table and appends
 it to docs/benchmarks.md with the machine and the command. Pinned to one thread: the targets are for
 one core.
+
+Each scene is measured in a fresh process, as the estimator runs in flight (its own worker process).
+Measured in the process that had just simulated the scene (300 MB of renders allocated and freed),
+both ran 10-17 % slower (same events, same code, 2 s outdoor: 0.84-0.86 against 0.74-0.76 ms, the
+reference 4.1-4.3 against 3.7-3.8 ms; the ratio within run-to-run noise); --same-process measures so.
 """
 
 from __future__ import annotations
@@ -20,12 +25,17 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import multiprocessing  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from record import append_section  # noqa: E402
 
+from cableflight.config import Config  # noqa: E402
 from cableflight.estimation.attitude import AttitudeTrack  # noqa: E402
 from cableflight.estimation.offline import StageClock, iter_updates  # noqa: E402
 from cableflight.estimation.pipeline import CableEstimator  # noqa: E402
@@ -40,12 +50,30 @@ from cableflight.sim.scenes import SimulatedScene, make_scene, simulate  # noqa:
 BLOCK = 20
 
 
-def _speed_up(scene: SimulatedScene, factor: int) -> tuple[EventArray, AttitudeTrack]:
-    """The same events and attitude replayed `factor` times faster."""
+def _speed_up(scene: SimulatedScene, factor: int) -> tuple[EventArray, np.ndarray]:
+    """The same events and attitude times replayed `factor` times faster."""
     events = scene.events.copy()
     events["t"] = events["t"] // factor
-    track = AttitudeTrack.from_samples(scene.t_us // factor, *scene.attitude.T)
-    return events, track
+    return events, scene.t_us // factor
+
+
+def _measure(events: EventArray, t_us: np.ndarray, attitude: np.ndarray, config: Config,
+             same_process: bool) -> dict[str, dict[str, float]]:
+    """_run over these events, in a fresh process unless same_process."""
+    if same_process:
+        return _run(events, AttitudeTrack.from_samples(t_us, *attitude.T), config)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "scene.npz"
+        np.savez(path, events=events, t_us=t_us, attitude=attitude)
+        with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            return pool.submit(_run_saved, str(path), config.model_dump_json()).result()
+
+
+def _run_saved(path: str, config_json: str) -> dict[str, dict[str, float]]:
+    """_run over a scene saved by _measure (in the fresh process)."""
+    data = np.load(path)
+    track = AttitudeTrack.from_samples(data["t_us"], *data["attitude"].T)
+    return _run(data["events"], track, Config.model_validate_json(config_json))
 
 
 def _run(events: EventArray, track: AttitudeTrack, config: object) -> dict[str, dict[str, float]]:
@@ -99,20 +127,23 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--no-append", action="store_true", help="print only, do not touch docs/benchmarks.md")
+    parser.add_argument("--same-process", action="store_true",
+                        help="measure in the process that simulated the scenes, not a fresh one")
     args = parser.parse_args()
     results: dict[str, dict[str, dict[str, float]]] = {}
     for name in ("indoor", "outdoor"):
         scene = simulate(make_scene(name, args.seed), args.duration, args.seed)
-        track = AttitudeTrack.from_samples(scene.t_us, *scene.attitude.T)
-        results[name] = _run(scene.events, track, scene.config)
+        results[name] = _measure(scene.events, scene.t_us, scene.attitude, scene.config, args.same_process)
         if name == "outdoor":
-            events, fast_track = _speed_up(scene, 3)
-            results["outdoor x3 (busier)"] = _run(events, fast_track, scene.config)
+            events, t_us = _speed_up(scene, 3)
+            results["outdoor x3 (busier)"] = _measure(events, t_us, scene.attitude, scene.config, args.same_process)
     table = _table(results)
     print(table)
     if not args.no_append:
+        where = "the simulating process" if args.same_process else "a fresh process per scene"
         append_section("benchmarks.md", "Estimator",
-                       "One thread; updates every 5 ms; fast and reference in alternating blocks of 20 updates.", table)
+                       "One thread; updates every 5 ms; fast and reference in alternating blocks of 20 updates, "
+                       f"in {where}.", table)
     return 0
 
 
