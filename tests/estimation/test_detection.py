@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cableflight.config import EstimatorConfig
-from cableflight.estimation.detection import HeldEnd, _lower_end, select_cable
+from cableflight.estimation.detection import CableDetection, HeldEnd, _lower_end, select_cable
 from cableflight.estimation.line import CableLine, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
@@ -67,15 +67,22 @@ def _through_attach(v: np.ndarray, du_per_px: float = 0.0) -> tuple[np.ndarray, 
     return 173.0 + du_per_px * (v + 245.0), v
 
 
+def _select(pieces: list[tuple[np.ndarray, np.ndarray]], predicted_uv: tuple[float, float],
+            held: HeldEnd | None = None) -> CableDetection:
+    """select_cable over clusters made of these pieces; it must find a cable."""
+    cloud, labels = _cloud(pieces)
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, predicted_uv, 346, 260, held)
+    assert found is not None
+    return found
+
+
 def test_the_load_end_beyond_a_quiet_stretch_of_the_same_line_is_kept() -> None:
     # At a turning point: the cable near the camera (v 200-250) busy, the load's end (v 100-112) barely
     # seen, 88 px of quiet between them. The load end's own line is off by a noise-sized angle: its end
     # lies 3.5 px from the busy line, the busy line 4.5 px and more from its. The prediction is at the load.
     near_part = _through_attach(np.arange(200.0, 251.0, 2.0))
     load_end = _through_attach(np.arange(100.0, 113.0, 2.0), 0.01)
-    cloud, labels = _cloud([near_part, load_end])
-    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (176.0, 103.0), 346, 260)
-    assert found is not None
+    found = _select([near_part, load_end], (176.0, 103.0))
     np.testing.assert_allclose(found.end, [173.0 + 0.01 * 345.0, 100.0], atol=0.05)
 
 
@@ -83,36 +90,31 @@ def test_a_far_larger_line_elsewhere_still_takes_over_from_the_prediction() -> N
     # The same busy line, and near the prediction a small cluster on another line through the
     # attachment point (30 px across at v = 100): the prediction went astray, the large line wins.
     cable, stray = _through_attach(np.arange(120.0, 251.0, 2.0)), _through_attach(np.arange(100.0, 113.0, 2.0), 0.087)
-    cloud, labels = _cloud([cable, stray])
-    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (float(stray[0][0]), 103.0), 346, 260)
-    assert found is not None
+    found = _select([cable, stray], (float(stray[0][0]), 103.0))
     np.testing.assert_allclose(found.end, [173.0, 120.0], atol=1e-6)
 
 
+NEAR_PART = _through_attach(np.arange(190.0, 251.0, 2.0))  # the cable near the camera, v 190-250
+
+
 def test_a_load_end_gone_quiet_is_held_where_it_was_last_seen() -> None:
-    # The load's end was seen at v = 150 an update ago; now only the part near the camera shows (v 190-250).
-    near_part = _through_attach(np.arange(190.0, 251.0, 2.0))
-    cloud, labels = _cloud([near_part])
+    # The load's end was seen at v = 150 an update ago; now only the part near the camera shows.
     held = HeldEnd((173.0, 150.0), allowance_px=SETTINGS.line_short_gap_px + 2.5)
-    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 151.0), 346, 260, held)
-    assert found is not None and found.held
+    found = _select([NEAR_PART], (173.0, 151.0), held)
+    assert found.held
     np.testing.assert_allclose(found.end, [173.0, 150.0], atol=1e-6)
     # Without an established track nothing is held: the end is the one seen.
-    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 151.0), 346, 260, None)
-    assert found is not None and not found.held
+    found = _select([NEAR_PART], (173.0, 151.0))
+    assert not found.held
     np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
 
 
 def test_an_end_that_moved_no_faster_than_it_can_or_has_support_beyond_is_not_held() -> None:
-    near_part = _through_attach(np.arange(190.0, 251.0, 2.0))
-    cloud, labels = _cloud([near_part])
     # Last seen 40 px further 0.1 s ago: at 500 px/s it can have moved 50 px.
-    held = HeldEnd((173.0, 150.0), allowance_px=SETTINGS.line_short_gap_px + 50.0)
-    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 160.0), 346, 260, held)
-    assert found is not None and not found.held
+    found = _select([NEAR_PART], (173.0, 160.0), HeldEnd((173.0, 150.0), SETTINGS.line_short_gap_px + 50.0))
+    assert not found.held
     np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
     # Support beyond the end (ground texture in line, past a gap no walk bridges): the end is not quiet.
-    cloud, labels = _cloud([near_part, _through_attach(np.arange(100.0, 111.0, 2.0))])
-    held = HeldEnd((173.0, 150.0), allowance_px=SETTINGS.line_short_gap_px + 2.5)
-    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 140.0), 346, 260, held)
-    assert found is not None and not found.held
+    ground = _through_attach(np.arange(100.0, 111.0, 2.0))
+    found = _select([NEAR_PART, ground], (173.0, 140.0), HeldEnd((173.0, 150.0), SETTINGS.line_short_gap_px + 2.5))
+    assert not found.held
