@@ -160,14 +160,14 @@ class CableGeometry:
         if math.isnan(z):
             nan = np.full(3, np.nan)
             return nan, nan
-        cam, R, (p0, p1, p2), L = self.camera, self._R, self._p, self.length_m
+        cam, R, L = self.camera, self._R, self.length_m
         dF_dz = 2.0 * (a * z + b)
         h_u = -(z * z * 2.0 * rx + 2.0 * z * self._Rp[0]) / (cam.fx * dF_dz)
         h_v = -(z * z * 2.0 * ry + 2.0 * z * self._Rp[1]) / (cam.fy * dF_dz)
         z_dot = h_u * u_dot + h_v * v_dot
         x = (z * rx, z * ry, z)  # x_C
         xd = (z_dot * rx + z * u_dot / cam.fx, z_dot * ry + z * v_dot / cam.fy, z_dot)  # its rate
-        n_B = [(r[0] * x[0] + r[1] * x[1] + r[2] * x[2] + pk) / L for r, pk in zip(R, (p0, p1, p2), strict=True)]
+        n_B = [(r[0] * x[0] + r[1] * x[1] + r[2] * x[2] + pk) / L for r, pk in zip(R, self._p, strict=True)]
         n_B_dot = [(r[0] * xd[0] + r[1] * xd[1] + r[2] * xd[2]) / L for r in R]
         return np.array(n_B), np.array(n_B_dot)
 

@@ -2,8 +2,10 @@
 
 A cluster is the cable when it lies on a line through the projected attachment point (line.py) and its
 lower end is within the gate of where the cable was predicted; a line far larger than anything else may
-re-acquire it elsewhere. At the swing's turning points, when the polarity filter leaves too little,
-track_cable follows the cable through all voxels near its last line. Pure functions of the voxel cloud.
+re-acquire it elsewhere, unless the end near the prediction lies on it. At the swing's turning points,
+when the polarity filter leaves too little, track_cable follows the cable through all voxels near its
+last line, and when only the load's end has gone quiet, the end is held where it was last seen (a
+HeldEnd from the caller). Pure functions of the voxel cloud.
 """
 
 from __future__ import annotations
