@@ -112,7 +112,9 @@ class EstimatorConfig(_Section):
     line_max_gap_px: float = Field(default=25.0, gt=0.0)
     # With a prediction, the walks that stop at gaps of line_short_gap_px and line_long_gap_px are
     # candidates too, and the end nearest the prediction wins: a short gap keeps ground texture lined up
-    # with the cable past the load out, a long one bridges a turning point's quiet load end.
+    # with the cable past the load out, a long one bridges a turning point's quiet load end. Once tracking,
+    # an end short of the last one seen by more than this plus max_speed_px_s x the time since, with nothing
+    # beyond it, is held where it was seen (detection.py, _gone_quiet).
     line_short_gap_px: float = Field(default=16.0, gt=0.0)
     line_long_gap_px: float = Field(default=45.0, gt=0.0)
     # An end this close to the image border may be the border, not the load: no detection.
