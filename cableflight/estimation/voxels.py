@@ -49,6 +49,11 @@ class VoxelGridSpec:
         return -(-self.height // self.voxel_v)
 
     @property
+    def plane(self) -> int:
+        """Voxels in one time bin: the cells of the sensor."""
+        return self.grid_u * self.grid_v
+
+    @property
     def slots(self) -> int:
         """Time bins kept: every bin the window can touch, plus one being filled."""
         return math.ceil(self.window_us / self.voxel_us) + 2
@@ -86,7 +91,7 @@ def voxelize(spec: VoxelGridSpec, events: EventArray) -> VoxelCloud:
     cnt = np.bincount(inverse).astype(np.float64)
     mean = [np.bincount(inverse, weights=w.astype(np.float64)) / cnt for w in (events["x"], events["y"], t)]
     pos = np.bincount(inverse, weights=events["p"].astype(np.float64)) / cnt
-    cell_t, rest = np.divmod(cells, spec.grid_u * spec.grid_v)
+    cell_t, rest = np.divmod(cells, spec.plane)
     cell_u, cell_v = np.divmod(rest, spec.grid_v)
     return VoxelCloud(mean[0], mean[1], mean[2], pos, cnt, cell_u, cell_v, cell_t)
 
@@ -103,7 +108,7 @@ class VoxelWindow:
 
     def __init__(self, spec: VoxelGridSpec) -> None:
         self.spec = spec
-        self.plane = spec.grid_u * spec.grid_v
+        self.plane = spec.plane
         self._sums = np.zeros((_SUMS, spec.slots * self.plane))
         self._slot_bin = np.full(spec.slots, -1, dtype=np.int64)
         self._chunks: deque[_Chunk] = deque()
@@ -213,7 +218,7 @@ class _Chunk:
 
     def __init__(self, t: IntArray, x: U16Array, y: U16Array, p: npt.NDArray[np.uint8], spec: VoxelGridSpec) -> None:
         self.t, self.x, self.y, self.p = t, x, y, p
-        self.plane = spec.grid_u * spec.grid_v
+        self.plane = spec.plane
         # t is sorted, so the events of each time bin are a slice, found by bisection: no per-event
         # division, and each bin is summed into its own plane.
         first, last = int(t[0]) // spec.voxel_us, int(t[-1]) // spec.voxel_us

@@ -57,8 +57,8 @@ def test_connected_labels_of_a_long_chain_and_isolated_nodes() -> None:
 def test_grid_clustering_equals_kdtree_region_growing(seed: int, n: int, tol: float, scale: float) -> None:
     rng = np.random.default_rng(seed)
     # Unique cells, as the voxel window guarantees: one centroid per voxel.
-    cells = rng.choice(SPEC.grid_u * SPEC.grid_v * 5, size=min(n, 500), replace=False)
-    ct, rest = np.divmod(cells, SPEC.grid_u * SPEC.grid_v)
+    cells = rng.choice(SPEC.plane * 5, size=min(n, 500), replace=False)
+    ct, rest = np.divmod(cells, SPEC.plane)
     cu, cv = np.divmod(rest, SPEC.grid_v)
     u = cu * SPEC.voxel_u + rng.uniform(0, SPEC.voxel_u - 1, cells.size)
     v = cv * SPEC.voxel_v + rng.uniform(0, SPEC.voxel_v - 1, cells.size)
