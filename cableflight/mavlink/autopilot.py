@@ -27,6 +27,8 @@ __all__ = ["Autopilot"]
 
 log = get_logger("cableflight.autopilot")
 CABLE_TRUTH_HZ = 100.0  # only a simulated vehicle has it; a real ArduPilot answers UNSUPPORTED
+SETUP_RETRY_FIRST_S = 1.0  # a lost frame: soon again
+SETUP_RETRY_MAX_S = 16.0  # a parameter this firmware lacks: keep saying so, without flooding the log
 
 
 class Autopilot:
@@ -54,14 +56,24 @@ class Autopilot:
     async def _configure_on_connect(self) -> None:
         while True:
             await self.link.connected.wait()
-            try:
-                await self._configure()
-            except CommandError as exc:
-                log.warning("autopilot_setup_incomplete", error=str(exc))
+            await self._configure_until_done()
             while self.link.connected.is_set():
                 await asyncio.sleep(0.2)
             self.configured.clear()
             self.stop_streaming()
+
+    async def _configure_until_done(self) -> None:
+        """Set up, and on failure try again while connected: nothing may fly until setup has succeeded, and a
+        lossy radio can eat all three tries of one answer while the link itself stays up."""
+        pause_s = SETUP_RETRY_FIRST_S
+        while self.link.connected.is_set():
+            try:
+                await self._configure()
+                return
+            except CommandError as exc:
+                log.warning("autopilot_setup_incomplete", error=str(exc), retry_in_s=pause_s)
+            await asyncio.sleep(pause_s)
+            pause_s = min(2 * pause_s, SETUP_RETRY_MAX_S)
 
     async def _configure(self) -> None:
         if not await self.link.wait_connected(10.0):

@@ -99,6 +99,7 @@ class VehicleFaults:
     drop_probability: float = 0.0  # each message in either direction
     delay_s: float = 0.0  # added to every outgoing message
     corrupt_probability: float = 0.0  # outgoing frames with a flipped byte
+    param_reads_ignored: int = 0  # the next this many PARAM_REQUEST_READs go unanswered
     heartbeat_stopped: bool = False
     rejected_modes: frozenset[CopterMode] = frozenset()
     position_lost: bool = False  # the EKF loses its position estimate
@@ -426,6 +427,9 @@ class SimulatedCopter:
         return [self._param_value(name) for name in self.params]
 
     def _on_param_request_read(self, msg: Message) -> list[Message]:
+        if self.faults.param_reads_ignored > 0:
+            self.faults.param_reads_ignored -= 1
+            return []
         names = list(self.params)
         if msg.param_index >= 0:
             return [self._param_value(names[msg.param_index])] if msg.param_index < len(names) else []

@@ -19,6 +19,7 @@ from cableflight.sim.vehicle import SimulatedCopter, VehicleFaults
 
 HOME = (47.397742, 8.545594, 488.0)
 SPEEDUP = 10.0
+SETUP_TIMEOUT_S = 30.0  # a lossy link's setup may need its retries (1.5 s per lost answer)
 TEST_TIMEOUT_S = 90.0  # a hung link fails its test instead of the whole run
 
 
@@ -71,7 +72,7 @@ async def rig(faults: VehicleFaults | None = None, position_ready_after_s: float
         autopilot = Autopilot(f"tcp:127.0.0.1:{server.bound_port}", request_cable_truth=True)
         link_task = tg.create_task(autopilot.run())
         try:
-            async with asyncio.timeout(10.0):
+            async with asyncio.timeout(SETUP_TIMEOUT_S):
                 await autopilot.configured.wait()
             yield Rig(vehicle, server, autopilot)
         finally:

@@ -187,6 +187,17 @@ def test_reconnects_after_the_link_drops() -> None:
     run(body)
 
 
+def test_setup_that_loses_an_answer_is_tried_again_on_the_same_link() -> None:
+    async def body(r: Rig) -> None:
+        reads = [m for m in r.vehicle.received if m.get_type() == "PARAM_REQUEST_READ"]
+        first = [m for m in reads if m.param_id == "WPNAV_SPEED_UP"]
+        assert len(first) == 4  # three unanswered, then the retried setup's answer
+        assert r.autopilot.link.stats["reconnects"] == 0  # the link stayed up throughout
+        assert r.autopilot.sender.mapping.speed_up_cm_s == r.vehicle.params["WPNAV_SPEED_UP"][0]
+
+    run(body, faults=VehicleFaults(param_reads_ignored=3))
+
+
 def test_corrupted_bytes_are_counted_and_survived() -> None:
     async def body(r: Rig) -> None:
         await r.sim_sleep(3.0)
