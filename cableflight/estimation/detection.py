@@ -4,8 +4,9 @@ A cluster is the cable when it lies on a line through the projected attachment p
 lower end is within the gate of where the cable was predicted; a line far larger than anything else may
 re-acquire it elsewhere, unless the end near the prediction lies on it. At the swing's turning points,
 when the polarity filter leaves too little, track_cable follows the cable through all voxels near its
-last line, and when only the load's end has gone quiet, the end is held where it was last seen (a
-HeldEnd from the caller). Pure functions of the voxel cloud.
+last line, and when only the load's end has gone quiet (a walk, or a larger line taking over, ending
+short of it), the end is held where it was last seen (a HeldEnd from the caller). Pure functions of
+the voxel cloud.
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ __all__ = ["CableDetection", "HeldEnd", "near_prediction", "select_cable", "trac
 FloatArray = npt.NDArray[np.float64]
 # A line this many times larger than every other cluster may re-acquire the cable away from its prediction.
 DOMINANT_RATIO = 3
+# A seed cluster around the predicted end may be the load's silhouette, a disc rather than a line: its
+# centroids may lie this many times line_support_px off the line through the attachment point (rms).
+LOAD_BLOB_RMS_RATIO = 1.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,7 +64,7 @@ def _detect_from_seed(
 ) -> CableDetection | None:
     """Line through a from the seed cluster, support from clusters lying along it, then the lower end."""
     line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
-    if line.rms_px > settings.line_support_px:
+    if line.rms_px > _seed_rms_limit(cloud, seed, settings, predicted_uv):
         return None  # not a line through the attachment point: something on the ground
     near = _along_line(cloud, labels, piece_size, line, settings.line_support_px)
     if near.size < settings.min_cluster_size:
@@ -81,6 +85,25 @@ def _detect_from_seed(
         return None  # the refitted line's support lies beyond a gap from the seed: not one cable
     end = line.origin + s_end * line.direction
     return CableDetection(cloud, members, line, end, near_along[within], s_end)
+
+
+def _seed_rms_limit(
+    cloud: VoxelCloud, seed: npt.NDArray[np.intp], settings: EstimatorConfig, predicted_uv: tuple[float, float] | None
+) -> float:
+    """How far off the line through the attachment point a seed cluster's centroids may lie (rms).
+
+    At a turning point the cable above the load can go quiet while the load's silhouette, 20-25 px
+    across, still makes a cluster: 12-14 px wide across a near-vertical line, rms 4.1-4.3 px against
+    the 4 px a thin cable keeps (outdoor seed 13, 3.025-3.06 s: eight updates lost in a row). Near the
+    prediction, where the load is, such a blob is allowed; elsewhere on the ground it is not.
+    """
+    if predicted_uv is None:
+        return settings.line_support_px
+    du = float(cloud.u[seed].mean()) - predicted_uv[0]
+    dv = float(cloud.v[seed].mean()) - predicted_uv[1]
+    if du * du + dv * dv > (0.5 * settings.gate_px) ** 2:
+        return settings.line_support_px
+    return LOAD_BLOB_RMS_RATIO * settings.line_support_px
 
 
 def _gone_quiet(line: CableLine, along: FloatArray, s_end: float, held: HeldEnd) -> bool:
@@ -223,11 +246,31 @@ def select_cable(
             # A far larger line elsewhere means the prediction itself went astray: take that one, unless
             # this end lies on it (the same cable, its load end cut off by a quiet stretch).
             if largest.members.size > DOMINANT_RATIO * found.members.size and not _on_line(found, largest, settings):
-                return largest
+                return _taking_over(largest, held)
             return found
     if largest is not None and _dominant(largest, labels, sizes, settings):
-        return largest
+        return _taking_over(largest, held)
     return None
+
+
+def _taking_over(found: CableDetection, held: HeldEnd | None) -> CableDetection:
+    """A far larger line takes over from the prediction; if the end last seen lies on it, further out
+    than the end can have moved since, it is the same cable with its load end gone quiet: held there.
+
+    At a turning point the part of the cable near the camera can outweigh everything near the
+    prediction, and its walk end 80-90 px short of the load (outdoor seed 11, 1.14-1.28 s: theta_L
+    15-23 deg off). How far the last seen end may lie off the new line is the same allowance: the line
+    turns about the attachment point, so 1 deg moves a point 300 px out by 5 px.
+    """
+    if held is None:
+        return found
+    u, v = held.uv
+    off_line = abs(found.line.across_at(u, v))
+    s_held = found.line.along_at(u, v)
+    if off_line > held.allowance_px or s_held - found.end_along <= held.allowance_px:
+        return found
+    end = found.line.origin + s_held * found.line.direction
+    return CableDetection(found.cloud, found.members, found.line, end, found.members_along, s_held, True)
 
 
 def _on_line(found: CableDetection, other: CableDetection, settings: EstimatorConfig) -> bool:

@@ -136,6 +136,7 @@ class CableEstimator:
         self._last_seen_us = 0
         self._line: CableLine | None = None
         self._tentative: list[tuple[float, float]] = []
+        self._track_length = 0  # detections since the track was last (re)acquired
         self.last_measurement: CableMeasurement | None = None
 
     @property
@@ -187,12 +188,16 @@ class CableEstimator:
             found = track_cable(self.window.all_voxels(), self._line, held, self.config.estimator,
                                 self._attach_h)
             tracked = True
-        if found is not None and predicted is None and not self._confirmed(found):
-            found = None
+        if found is not None and predicted is None:
+            if not self._confirmed(found):
+                found = None
+            else:
+                self._track_length = 0  # a new track: what it sees first may be ground, not the load
         if found is None:
             self._misses += 1
             return None
         members, end, line = found.members, found.end, found.line
+        self._track_length += 1
         self._line = line
         self._misses = 0
         self._last = (float(end[0]), float(end[1]))  # until the Bezier gives a smoother prediction
@@ -206,12 +211,16 @@ class CableEstimator:
         return self.last_measurement
 
     def _held_end(self, t_now_us: int) -> HeldEnd | None:
-        """Where a quiet load end is held: the last end seen, once the Bezier's history is full.
+        """Where a quiet load end is held: the last end seen, once the track has lasted as many
+        detections as the Bezier's history holds.
 
         Before that the track may still be on a wrong end (acquisition over ground texture in line with
-        the cable, outdoor seed 4's first 0.25 s), and holding it would keep it there.
+        the cable, outdoor seed 4's first 0.25 s), and holding it would keep it there. It is counted from
+        the last (re)acquisition, not from the start: after the cable was lost for reacquire_after
+        updates the history is still full, and a re-acquisition on ground texture 100 px away was held
+        for 160 ms in a trial of a looser hold (outdoor seed 7, 3.26 s).
         """
-        if self._last_seen is None or len(self.history) < self.history.capacity:
+        if self._last_seen is None or self._track_length < self.history.capacity:
             return None
         est = self.config.estimator
         moved_px = est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6

@@ -6,8 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cableflight.config import EstimatorConfig
-from cableflight.estimation.detection import CableDetection, HeldEnd, _lower_end, select_cable
-from cableflight.estimation.line import CableLine, lower_end, lower_ends
+from cableflight.estimation.detection import CableDetection, HeldEnd, _lower_end, _taking_over, select_cable
+from cableflight.estimation.line import CableLine, fit_line_through, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
 # The x axis as the cable's line, pointing towards the load.
@@ -118,3 +118,50 @@ def test_an_end_that_moved_no_faster_than_it_can_or_has_support_beyond_is_not_he
     ground = _through_attach(np.arange(100.0, 111.0, 2.0))
     found = _select([NEAR_PART, ground], (173.0, 140.0), HeldEnd((173.0, 150.0), SETTINGS.line_short_gap_px + 2.5))
     assert not found.held
+
+
+def test_a_far_larger_line_short_of_the_end_last_seen_holds_it_there() -> None:
+    # Nothing near the prediction, the part near the camera large and alone: it takes over, but the
+    # end last seen lies on its line 40 px beyond its end, further than the end can have moved.
+    held = HeldEnd((173.0, 150.0), allowance_px=SETTINGS.line_short_gap_px + 2.5)
+    found = _select([NEAR_PART], (173.0, 140.0), held)
+    assert found.held
+    np.testing.assert_allclose(found.end, [173.0, 150.0], atol=1e-6)
+    # The same over a small stray cluster near the prediction (the other take-over, by size).
+    stray = _through_attach(np.arange(136.0, 147.0, 2.0), 0.087)
+    found = _select([NEAR_PART, stray], (float(stray[0][-1]), 146.0), held)
+    assert found.held
+    np.testing.assert_allclose(found.end, [173.0, 150.0], atol=1e-6)
+
+
+def test_a_far_larger_line_that_misses_the_end_last_seen_takes_over_as_before() -> None:
+    taking_over = _select([NEAR_PART], (173.0, 140.0))  # no end last seen: the line's own end
+    np.testing.assert_allclose(taking_over.end, [173.0, 190.0], atol=1e-6)
+    allowance = SETTINGS.line_short_gap_px + 2.5
+    # The end last seen lies 30 px across the line: another line, the take-over stands.
+    assert _taking_over(taking_over, HeldEnd((203.0, 150.0), allowance)) is taking_over
+    # It lies within reach of the line's end: the end may really have moved there.
+    assert _taking_over(taking_over, HeldEnd((173.0, 175.0), allowance)) is taking_over
+    # Beyond reach, on the line (a few px off it, as its angle turns): held there, projected onto it.
+    held = _taking_over(taking_over, HeldEnd((176.0, 150.0), allowance))
+    assert held.held and held.members is taking_over.members
+    np.testing.assert_allclose(held.end, [173.0, 150.0], atol=1e-6)
+
+
+def _disc(centre: tuple[float, float], radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centroids on a 2 px grid filling a disc: the load's silhouette."""
+    u, v = np.meshgrid(np.arange(-radius, radius + 0.1, 2.0), np.arange(-radius, radius + 0.1, 2.0))
+    inside = u**2 + v**2 <= radius**2
+    return centre[0] + u[inside], centre[1] + v[inside]
+
+
+def test_the_load_silhouette_near_the_prediction_passes_for_the_cable_and_elsewhere_not() -> None:
+    load = _disc((173.0, 150.0), 9.0)
+    cloud, labels = _cloud([load])
+    rms = fit_line_through(ATTACH_H, cloud.u, cloud.v, cloud.count).rms_px
+    assert SETTINGS.line_support_px < rms <= 1.25 * SETTINGS.line_support_px  # wider than a cable's line
+    found = _select([load], (173.0, 145.0))
+    assert found.end[1] == pytest.approx(143.0)  # the disc's extreme towards the load's tip, in the line's band
+    # The same blob far from the prediction, or with no prediction: ground, not a line.
+    assert select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 60.0), 346, 260) is None
+    assert select_cable(cloud, labels, SETTINGS, ATTACH_H, None, 346, 260) is None
