@@ -64,7 +64,7 @@ def _detect_from_seed(
 ) -> CableDetection | None:
     """Line through a from the seed cluster, support from clusters lying along it, then the lower end."""
     line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
-    if line.rms_px > _seed_rms_limit(cloud, seed, settings, predicted_uv):
+    if line.rms_px > settings.line_support_px and not _load_blob(cloud, seed, line, settings, predicted_uv):
         return None  # not a line through the attachment point: something on the ground
     near = _along_line(cloud, labels, piece_size, line, settings.line_support_px)
     if near.size < settings.min_cluster_size:
@@ -87,23 +87,22 @@ def _detect_from_seed(
     return CableDetection(cloud, members, line, end, near_along[within], s_end)
 
 
-def _seed_rms_limit(
-    cloud: VoxelCloud, seed: npt.NDArray[np.intp], settings: EstimatorConfig, predicted_uv: tuple[float, float] | None
-) -> float:
-    """How far off the line through the attachment point a seed cluster's centroids may lie (rms).
+def _load_blob(
+    cloud: VoxelCloud, seed: npt.NDArray[np.intp], line: CableLine, settings: EstimatorConfig,
+    predicted_uv: tuple[float, float] | None,
+) -> bool:
+    """A seed too wide for the cable's line may still be the load's silhouette, near the prediction.
 
     At a turning point the cable above the load can go quiet while the load's silhouette, 20-25 px
     across, still makes a cluster: 12-14 px wide across a near-vertical line, rms 4.1-4.3 px against
-    the 4 px a thin cable keeps (outdoor seed 13, 3.025-3.06 s: eight updates lost in a row). Near the
-    prediction, where the load is, such a blob is allowed; elsewhere on the ground it is not.
+    the 4 px a thin cable keeps (outdoor seed 13, 3.025-3.06 s: eight updates lost in a row). Within
+    half the gate of the prediction, where the load is, such a blob is allowed; on the ground it is not.
     """
-    if predicted_uv is None:
-        return settings.line_support_px
+    if predicted_uv is None or line.rms_px > LOAD_BLOB_RMS_RATIO * settings.line_support_px:
+        return False
     du = float(cloud.u[seed].mean()) - predicted_uv[0]
     dv = float(cloud.v[seed].mean()) - predicted_uv[1]
-    if du * du + dv * dv > (0.5 * settings.gate_px) ** 2:
-        return settings.line_support_px
-    return LOAD_BLOB_RMS_RATIO * settings.line_support_px
+    return du * du + dv * dv <= (0.5 * settings.gate_px) ** 2
 
 
 def _gone_quiet(line: CableLine, along: FloatArray, s_end: float, held: HeldEnd) -> bool:
