@@ -77,8 +77,7 @@ def _detect_from_seed(
     near_along = line.along(cloud.u[near], cloud.v[near])
     s_end = _lower_end(line, near_along, seed_end, settings, predicted_uv)
     if held is not None and _gone_quiet(line, near_along, s_end, held):
-        s_held = line.along_at(*held.uv)
-        return CableDetection(cloud, near, line, line.origin + s_held * line.direction, near_along, s_held, True)
+        return _held_on(cloud, near, line, near_along, line.along_at(*held.uv))
     within = near_along <= s_end + 1e-9
     members = near[within]
     if members.size < settings.min_cluster_size:
@@ -268,8 +267,14 @@ def _taking_over(found: CableDetection, held: HeldEnd | None) -> CableDetection:
     s_held = found.line.along_at(u, v)
     if off_line > held.allowance_px or s_held - found.end_along <= held.allowance_px:
         return found
-    end = found.line.origin + s_held * found.line.direction
-    return CableDetection(found.cloud, found.members, found.line, end, found.members_along, s_held, True)
+    return _held_on(found.cloud, found.members, found.line, found.members_along, s_held)
+
+
+def _held_on(
+    cloud: VoxelCloud, members: npt.NDArray[np.intp], line: CableLine, members_along: FloatArray, s_held: float
+) -> CableDetection:
+    """The line as seen, its end at s_held along it: the held end moved onto the line."""
+    return CableDetection(cloud, members, line, line.origin + s_held * line.direction, members_along, s_held, True)
 
 
 def _on_line(found: CableDetection, other: CableDetection, settings: EstimatorConfig) -> bool:
