@@ -107,14 +107,17 @@ class EstimatorConfig(_Section):
     # this radius. 0 when the end is seen where the cable meets the load (coarser voxels).
     load_tip_radius_m: float = Field(default=0.0, ge=0.0, le=1.0)
     # Centroids this close to the cable's line support it, whichever cluster they fell in; a gap longer
-    # than line_max_gap_px along the line ends the cable (noise beyond the load is not the cable).
+    # than line_max_gap_px along the line ends the cable (noise beyond the load is not the cable). A seed
+    # cluster near the predicted end may lie 1.25 x line_support_px off its line (the load's silhouette,
+    # detection.py, LOAD_BLOB_RMS_RATIO).
     line_support_px: float = Field(default=4.0, gt=0.0)
     line_max_gap_px: float = Field(default=25.0, gt=0.0)
     # With a prediction, the walks that stop at gaps of line_short_gap_px and line_long_gap_px are
     # candidates too, and the end nearest the prediction wins: a short gap keeps ground texture lined up
     # with the cable past the load out, a long one bridges a turning point's quiet load end. Once tracking,
     # an end short of the last one seen by more than this plus max_speed_px_s x the time since, with nothing
-    # beyond it, is held where it was seen (detection.py, _gone_quiet).
+    # beyond it, is held where it was seen (detection.py, _gone_quiet); so is the end of a far larger line
+    # taking over that passes within that distance of the end last seen (_taking_over).
     line_short_gap_px: float = Field(default=16.0, gt=0.0)
     line_long_gap_px: float = Field(default=45.0, gt=0.0)
     # An end this close to the image border may be the border, not the load: no detection.
