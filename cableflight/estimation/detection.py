@@ -11,6 +11,7 @@ the voxel cloud.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,11 @@ DOMINANT_RATIO = 3
 # A seed cluster around the predicted end may be the load's silhouette, a disc rather than a line: its
 # centroids may lie this many times line_support_px off the line through the attachment point (rms).
 LOAD_BLOB_RMS_RATIO = 1.25
+# A smaller cluster may extend a line whose end fell short of the prediction if its centroid lies within
+# this many times line_support_px of the line, and if its end is nearer the prediction by as many times
+# line_support_px again, less half.
+FURTHER_BAND_RATIO = 3.0
+FURTHER_GAIN_RATIO = 2.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -245,10 +251,81 @@ def select_cable(
             # this end lies on it (the same cable, its load end cut off by a quiet stretch).
             if largest.members.size > DOMINANT_RATIO * found.members.size and not _on_line(found, largest, settings):
                 return _taking_over(largest, held)
-            return found
+            further = _further_along(
+                found, cloud, labels, sizes, piece_size, settings, attach_h, predicted_uv, held, (width, height)
+            )
+            return found if further is None else further
     if largest is not None and _dominant(largest, labels, sizes, settings):
         return _taking_over(largest, held)
     return None
+
+
+def _further_along(
+    found: CableDetection,
+    cloud: VoxelCloud,
+    labels: npt.NDArray[np.int64],
+    sizes: npt.NDArray[np.int64],
+    piece_size: npt.NDArray[np.int64],
+    settings: EstimatorConfig,
+    attach_h: FloatArray,
+    predicted_uv: tuple[float, float] | None,
+    held: HeldEnd | None,
+    frame: tuple[int, int],
+) -> CableDetection | None:
+    """A smaller cluster further along found's line whose own end lies clearly nearer the prediction:
+    the load's end, which found's walk did not reach.
+
+    The load's silhouette and the foreshortened lower cable make a compact cluster of their own, and
+    when found's line misses it by more than the band (the line fitted to the cable's upper part) only
+    part of it counts as a piece. found's end then falls 35-45 px short, still inside the gate, and the
+    prediction follows it off (outdoor seed 7, 1.155-1.29 s: theta_L 10-17 deg off). Only clusters
+    beyond found's end, near its line and inside the gate are looked at, largest first.
+    """
+    if predicted_uv is None:
+        return None
+    pu, pv = predicted_uv
+    found_miss = math.hypot(float(found.end[0]) - pu, float(found.end[1]) - pv)
+    gain = FURTHER_GAIN_RATIO * settings.line_support_px
+    if found_miss <= gain:
+        return None
+    for label in _clusters_ahead(found, cloud, labels, sizes, predicted_uv, settings):
+        seed = np.flatnonzero(labels == label)
+        other = _detect_from_seed(cloud, labels, piece_size, seed, settings, attach_h, predicted_uv, held)
+        if other is None or not _inside(other.end, *frame, settings.edge_margin_px):
+            continue
+        miss = math.hypot(float(other.end[0]) - pu, float(other.end[1]) - pv)
+        if miss < found_miss - gain and found.line.along_at(*other.end) > found.end_along:
+            return other
+    return None
+
+
+def _clusters_ahead(
+    found: CableDetection,
+    cloud: VoxelCloud,
+    labels: npt.NDArray[np.int64],
+    sizes: npt.NDArray[np.int64],
+    predicted_uv: tuple[float, float],
+    settings: EstimatorConfig,
+) -> list[int]:
+    """Clusters other than found's whose centroid lies beyond its end, near its line and inside the
+    gate, largest first. Points are filtered first (a few vector operations), then their clusters."""
+    band = FURTHER_BAND_RATIO * settings.line_support_px
+    (pu, pv), line = predicted_uv, found.line
+    u, v = cloud.u, cloud.v
+    ahead = np.flatnonzero((line.along(u, v) > found.end_along) & (np.abs(line.across(u, v)) <= band))
+    ahead = ahead[np.hypot(u[ahead] - pu, v[ahead] - pv) <= settings.gate_px]
+    wanted = np.zeros(sizes.size, dtype=bool)
+    wanted[labels[ahead]] = True
+    wanted[labels[found.members]] = False
+    others = np.flatnonzero(wanted & (sizes >= settings.min_cluster_size))
+    out = []
+    for label in others[np.argsort(-sizes[others], kind="stable")]:
+        mine = labels == label
+        mu, mv = float(u[mine].mean()), float(v[mine].mean())
+        beyond = line.along_at(mu, mv) > found.end_along
+        if beyond and abs(line.across_at(mu, mv)) <= band and math.hypot(mu - pu, mv - pv) <= settings.gate_px:
+            out.append(int(label))
+    return out
 
 
 def _taking_over(found: CableDetection, held: HeldEnd | None) -> CableDetection:

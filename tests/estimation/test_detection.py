@@ -6,7 +6,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cableflight.config import EstimatorConfig
-from cableflight.estimation.detection import CableDetection, HeldEnd, _lower_end, _taking_over, select_cable
+from cableflight.estimation.detection import (
+    CableDetection,
+    HeldEnd,
+    _lower_end,
+    _taking_over,
+    select_cable,
+)
 from cableflight.estimation.line import CableLine, fit_line_through, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
@@ -165,3 +171,18 @@ def test_the_load_silhouette_near_the_prediction_passes_for_the_cable_and_elsewh
     # The same blob far from the prediction, or with no prediction: ground, not a line.
     assert select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 60.0), 346, 260) is None
     assert select_cable(cloud, labels, SETTINGS, ATTACH_H, None, 346, 260) is None
+
+
+def test_the_load_cluster_further_along_and_nearer_the_prediction_extends_a_short_line() -> None:
+    # The cable near the camera (v 190-250) on the line through a, and 30 px beyond its end, 7 px to
+    # its side, the load's compact cluster (v 150-160), outside the band, so no piece of that line.
+    load = (np.full(6, 180.0), np.arange(150.0, 161.0, 2.0))
+    found = _select([NEAR_PART, load], (180.0, 152.0))
+    np.testing.assert_allclose(found.end, [180.0, 150.0], atol=0.2)
+    # Predicted at the near part's end: that end stands.
+    found = _select([NEAR_PART, load], (173.0, 188.0))
+    np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
+    # A cluster 20 px to the side is another line, not the load's end of this one.
+    aside = (np.full(6, 193.0), np.arange(150.0, 161.0, 2.0))
+    found = _select([NEAR_PART, aside], (193.0, 170.0))
+    np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
