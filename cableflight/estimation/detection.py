@@ -29,6 +29,9 @@ DOMINANT_RATIO = 3
 # A seed cluster around the predicted end may be the load's silhouette, a disc rather than a line: its
 # centroids may lie this many times line_support_px off the line through the attachment point (rms).
 LOAD_BLOB_RMS_RATIO = 1.25
+# Voxels holding less than this share of the line's 90th-percentile event count are sparse (ground texture
+# lined up with the cable past the load, not the cable's foreshortened lower part).
+SPARSE_COUNT_RATIO = 0.25
 # A smaller cluster may extend a line whose end fell short of the prediction if its centroid lies within
 # this many times line_support_px of the line, and if its end is nearer the prediction by as many times
 # line_support_px again, less half.
@@ -84,12 +87,40 @@ def _detect_from_seed(
     s_end = _lower_end(line, near_along, seed_end, settings, predicted_uv)
     if held is not None and _gone_quiet(line, near_along, s_end, held):
         return _held_on(cloud, near, line, near_along, line.along_at(*held.uv))
+    s_end = _dense_end(cloud.count[near], near_along, s_end, settings)
     within = near_along <= s_end + 1e-9
     members = near[within]
     if members.size < settings.min_cluster_size:
         return None  # the refitted line's support lies beyond a gap from the seed: not one cable
     end = line.origin + s_end * line.direction
     return CableDetection(cloud, members, line, end, near_along[within], s_end)
+
+
+def _dense_end(count: FloatArray, along: FloatArray, s_end: float, settings: EstimatorConfig) -> float:
+    """The walk's end, or where its dense part stops when only a sparse tail of ground lies beyond it.
+
+    Seen from above, a long cable foreshortens towards its vanishing point just beyond the load: the
+    lower 80 % of a 3.8 m cable and the load's silhouette fall within 50 px, and their voxels hold the
+    most events on the line (50-110, against 9-40 further up and 2-8 in the texture lined up with the
+    cable past the load; outdoor seed 14 at 1.315 s, the walk 35 px past the load for 400 ms). So when
+    the voxels that are not sparse stop line_short_gap_px or more before the walk's end, and the line's
+    densest voxel lies within line_max_gap_px before where they stop, the end is there. At a turning
+    point the load's end is the sparse one and the dense part lies far up the line (seed 3 at 2.30 s,
+    27 px): then nothing is cut.
+    """
+    upto = along <= s_end + 1e-9
+    along, count = along[upto], count[upto]
+    if along.size < 2 * settings.min_cluster_size:
+        return s_end
+    densest = float(along[int(np.argmax(count))])
+    if s_end - densest < settings.line_short_gap_px:
+        return s_end  # the densest voxel is dense: no sparse tail that long (the common case, decided cheaply)
+    k = (9 * (count.size - 1)) // 10  # the 90th percentile by partition: np.percentile costs 0.1 ms here
+    dense = count >= SPARSE_COUNT_RATIO * float(np.partition(count, k)[k])
+    s_dense = float(along[dense].max())
+    if s_end - s_dense < settings.line_short_gap_px or s_dense - densest > settings.line_max_gap_px:
+        return s_end
+    return s_dense
 
 
 def _load_blob(

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,6 +11,7 @@ from cableflight.config import EstimatorConfig
 from cableflight.estimation.detection import (
     CableDetection,
     HeldEnd,
+    _dense_end,
     _lower_end,
     _taking_over,
     select_cable,
@@ -171,6 +174,30 @@ def test_the_load_silhouette_near_the_prediction_passes_for_the_cable_and_elsewh
     # The same blob far from the prediction, or with no prediction: ground, not a line.
     assert select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 60.0), 346, 260) is None
     assert select_cable(cloud, labels, SETTINGS, ATTACH_H, None, 346, 260) is None
+
+
+def test_a_sparse_tail_past_the_densest_part_is_cut_off_and_a_sparse_load_end_is_not() -> None:
+    along = np.arange(0.0, 100.0, 3.0)  # 0..99
+    # Counts rising towards the load (the foreshortened lower cable and the load) up to 60 px, then
+    # ground texture in line with it: the end is where the dense part stops.
+    rising = np.where(along <= 60.0, 10.0 + along, 3.0)
+    assert _dense_end(rising, along, 99.0, SETTINGS) == pytest.approx(60.0)
+    # The densest part far up the line and the load's end sparse (a turning point): nothing is cut.
+    falling = np.where(along <= 60.0, 70.0 - along, 3.0)
+    assert _dense_end(falling, along, 99.0, SETTINGS) == pytest.approx(99.0)
+    # A sparse tail shorter than line_short_gap_px is the load's own edge: kept.
+    short_tail = np.where(along <= 87.0, 10.0 + along, 3.0)
+    assert _dense_end(short_tail, along, 99.0, SETTINGS) == pytest.approx(99.0)
+    # Only the walk's own points count: a walk that ended at 60 px is left there.
+    assert _dense_end(rising, along, 60.0, SETTINGS) == pytest.approx(60.0)
+    # The same in a whole detection: voxels of 10-40 events from v = 250 up to the load at v = 160, then
+    # 2-event texture in line up to v = 130.
+    cloud, labels = _cloud([_through_attach(np.arange(130.0, 251.0, 3.0))])
+    cloud = dataclasses.replace(cloud, count=np.where(cloud.v >= 160.0, 10.0 + (250.0 - cloud.v) / 3, 2.0))
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, None, 346, 260)
+    assert found is not None
+    assert found.end[1] == pytest.approx(160.0)
+    assert cloud.v[found.members].min() == pytest.approx(160.0)
 
 
 def test_the_load_cluster_further_along_and_nearer_the_prediction_extends_a_short_line() -> None:
