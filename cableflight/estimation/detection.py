@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cableflight.config import EstimatorConfig
-from cableflight.estimation.line import CableLine, fit_line_through, lower_end, lower_ends
+from cableflight.estimation.line import CableLine, fit_line_free, fit_line_through, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
 __all__ = ["CableDetection", "HeldEnd", "near_prediction", "select_cable", "track_cable"]
@@ -82,6 +82,7 @@ def _detect_from_seed(
     near = _along_line(cloud, labels, piece_size, line, settings.line_support_px)
     if near.size < settings.min_cluster_size:
         return None
+    line, near = _refit_freely(cloud, labels, piece_size, line, near, settings)
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
     near_along = line.along(cloud.u[near], cloud.v[near])
     s_end = _lower_end(line, near_along, seed_end, settings, predicted_uv)
@@ -94,6 +95,31 @@ def _detect_from_seed(
         return None  # the refitted line's support lies beyond a gap from the seed: not one cable
     end = line.origin + s_end * line.direction
     return CableDetection(cloud, members, line, end, near_along[within], s_end)
+
+
+def _refit_freely(
+    cloud: VoxelCloud,
+    labels: npt.NDArray[np.int64],
+    piece_size: npt.NDArray[np.int64],
+    line: CableLine,
+    near: npt.NDArray[np.intp],
+    settings: EstimatorConfig,
+) -> tuple[CableLine, npt.NDArray[np.intp]]:
+    """A support spanning line_free_fit_span_px or more refitted with a free line, and that line's support.
+
+    Near the camera the cable is 6-10 px wide in the image and what passes the polarity filter there can
+    be one of its edges. The line through a that fits such an edge passes the load 4-8 px off, outside
+    the band, and the walk stops short of it (outdoor seed 13 at 1.85 s: the support 6 px off the true
+    line at the load, the end 40 px short). Long enough, the support fixes the direction by itself, and
+    near the load, where the cable converges to its vanishing point, its edges meet its axis.
+    """
+    u, v, w = cloud.u[near], cloud.v[near], cloud.count[near]
+    along = line.along(u, v)
+    if float(along.max() - along.min()) < settings.line_free_fit_span_px:
+        return line, near
+    free = fit_line_free(u, v, w, line)
+    kept = _along_line(cloud, labels, piece_size, free, settings.line_support_px)
+    return (free, kept) if kept.size >= settings.min_cluster_size else (line, near)
 
 
 def _dense_end(count: FloatArray, along: FloatArray, s_end: float, settings: EstimatorConfig) -> float:

@@ -5,7 +5,9 @@ through A's projection a (a known point, usually far outside the frame because A
 Fitting the line through a, rather than freely, leaves one parameter (its angle about a), which a short or
 broken cluster still fixes well. All mixed-polarity centroids close to that line then support it, from
 any cluster: at the swing's turning points the cable makes few events and falls apart into pieces, and
-the piece nearest the load is the one that matters.
+the piece nearest the load is the one that matters. A support long enough to fix the direction by itself
+is refitted freely (detection.py): the constraint then only carries a's errors in (the mount's
+calibration, and the near-camera part of the cable, wide in the image, showing one edge).
 
 Which end is "lower" follows from projective geometry rather than from a fixed image axis. Along the
 image line the visible cable runs from the image border towards the vanishing point of the cable's
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CableLine", "fit_line_through", "lower_end", "lower_ends"]
+__all__ = ["CableLine", "fit_line_free", "fit_line_through", "lower_end", "lower_ends"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -69,17 +71,33 @@ def fit_line_through(attach_h: FloatArray, u: FloatArray, v: FloatArray, weight:
         return CableLine(centre, d, math.sqrt(float(weight @ (across * across)) / total))
     a0, a1 = float(attach_h[0] / attach_h[2]), float(attach_h[1] / attach_h[2])
     du, dv = u - a0, v - a1
+    c, s, rms = _principal_axis(du, dv, weight, total)
+    # Orient d from a towards the points; then towards the load means back towards a when A is behind.
+    if (c * float(weight @ du) + s * float(weight @ dv) < 0) != (attach_h[2] < 0):
+        c, s = -c, -s
+    return CableLine(np.array([a0, a1]), np.array([c, s]), rms)
+
+
+def fit_line_free(u: FloatArray, v: FloatArray, weight: FloatArray, like: CableLine) -> CableLine:
+    """Least-squares line through the points' weighted centroid (both its parameters fitted), oriented
+    towards the load as `like` is."""
+    total = float(weight.sum())
+    centre = np.array([float(weight @ u) / total, float(weight @ v) / total])
+    c, s, rms = _principal_axis(u - centre[0], v - centre[1], weight, total)
+    if c * float(like.direction[0]) + s * float(like.direction[1]) < 0:
+        c, s = -c, -s
+    return CableLine(centre, np.array([c, s]), rms)
+
+
+def _principal_axis(du: FloatArray, dv: FloatArray, weight: FloatArray, total: float) -> tuple[float, float, float]:
+    """Direction (cos, sin) of the principal axis of the weighted second moments about the origin of
+    (du, dv), and the weighted RMS distance from it."""
     wdu, wdv = weight * du, weight * dv
     suu, svv, suv = float(wdu @ du), float(wdv @ dv), float(wdu @ dv)
     angle = 0.5 * math.atan2(2.0 * suv, suu - svv)
-    c, s = math.cos(angle), math.sin(angle)
     # The smaller eigenvalue of the second-moment matrix is the weighted sum of squared distances.
     smallest = 0.5 * (suu + svv) - math.hypot(0.5 * (suu - svv), suv)
-    rms = math.sqrt(max(smallest, 0.0) / total)
-    # Orient d from a towards the points; then towards the load means back towards a when A is behind.
-    if (c * float(wdu.sum()) + s * float(wdv.sum()) < 0) != (attach_h[2] < 0):
-        c, s = -c, -s
-    return CableLine(np.array([a0, a1]), np.array([c, s]), rms)
+    return math.cos(angle), math.sin(angle), math.sqrt(max(smallest, 0.0) / total)
 
 
 def lower_end(along: FloatArray, start: float, max_gap_px: float) -> float:
