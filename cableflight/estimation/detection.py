@@ -134,13 +134,16 @@ def _dense_end(count: FloatArray, along: FloatArray, s_end: float, settings: Est
     point the load's end is the sparse one and the dense part lies far up the line (seed 3 at 2.30 s,
     27 px): then nothing is cut.
     """
+    densest = float(along[int(np.argmax(count))])
+    if 0.0 <= s_end - densest < settings.line_short_gap_px:
+        return s_end  # the densest voxel is dense: no sparse tail that long (the common case, decided cheaply)
     upto = along <= s_end + 1e-9
     along, count = along[upto], count[upto]
     if along.size < 2 * settings.min_cluster_size:
         return s_end
     densest = float(along[int(np.argmax(count))])
     if s_end - densest < settings.line_short_gap_px:
-        return s_end  # the densest voxel is dense: no sparse tail that long (the common case, decided cheaply)
+        return s_end
     k = (9 * (count.size - 1)) // 10  # the 90th percentile by partition: np.percentile costs 0.1 ms here
     dense = count >= SPARSE_COUNT_RATIO * float(np.partition(count, k)[k])
     s_dense = float(along[dense].max())
@@ -220,9 +223,10 @@ def _along_line(
     A lone centroid or a cluster that only crosses the band (texture on the ground) does not count;
     outdoors the ground leaves isolated mixed voxels everywhere, some of them on the line's extension.
     """
-    in_band = np.abs(line.across(cloud.u, cloud.v)) <= band_px
-    inside = np.bincount(labels[in_band], minlength=piece_size.size)
-    return np.flatnonzero(in_band & (2 * inside >= piece_size)[labels])
+    in_band = np.flatnonzero(np.abs(line.across(cloud.u, cloud.v)) <= band_px)
+    label = labels[in_band]  # only the band's points from here: a tenth of the cloud or less
+    inside = np.bincount(label, minlength=piece_size.size)
+    return in_band[2 * inside[label] >= piece_size[label]]
 
 
 def track_cable(
