@@ -32,9 +32,9 @@ LOAD_BLOB_RMS_RATIO = 1.25
 # Voxels holding less than this share of the line's 90th-percentile event count are sparse (ground texture
 # lined up with the cable past the load, not the cable's foreshortened lower part).
 SPARSE_COUNT_RATIO = 0.25
-# A smaller cluster may extend a line whose end fell short of the prediction if its centroid lies within
-# this many times line_support_px of the line, and if its end is nearer the prediction by as many times
-# line_support_px again, less half.
+# A smaller cluster may extend a line whose end fell short of where the track expects it if its centroid
+# lies within this many times line_support_px of the line, and if its end is nearer the expected end by
+# this second many times line_support_px.
 FURTHER_BAND_RATIO = 3.0
 FURTHER_GAIN_RATIO = 2.5
 
@@ -333,31 +333,51 @@ def _further_along(
     held: HeldEnd | None,
     frame: tuple[int, int],
 ) -> CableDetection | None:
-    """A smaller cluster further along found's line whose own end lies clearly nearer the prediction:
-    the load's end, which found's walk did not reach.
+    """A smaller cluster further along found's line whose end lies clearly nearer where the track
+    expects the end (the prediction, or the end last seen): the load's end, which found's walk missed.
 
     The load's silhouette and the foreshortened lower cable make a compact cluster of their own, and
-    when found's line misses it by more than the band (the line fitted to the cable's upper part) only
-    part of it counts as a piece. found's end then falls 35-45 px short, still inside the gate, and the
-    prediction follows it off (outdoor seed 7, 1.155-1.29 s: theta_L 10-17 deg off). Only clusters
-    beyond found's end, near its line and inside the gate are looked at, largest first.
+    when found's line misses it by more than the band (the line fitted to the cable's upper part), or
+    the load's outline straddles the line with its two edges 8-9 px apart, only part of it counts as a
+    piece. found's end then falls 20-45 px short, still inside the gate, and the prediction follows it
+    off (outdoor seed 7, 1.155-1.29 s: theta_L 10-17 deg off). The end last seen counts as well as the
+    prediction: the Bezier's prediction can already lag 10-18 px towards the short end (seed 7 at
+    0.73 s). Only clusters beyond found's end, near its line and inside the gate are looked at, largest
+    first; one that is no line of its own (a blob too wide, away from the prediction) extends found's.
     """
     if predicted_uv is None:
         return None
-    pu, pv = predicted_uv
-    found_miss = math.hypot(float(found.end[0]) - pu, float(found.end[1]) - pv)
+    expected = [predicted_uv] if held is None else [predicted_uv, held.uv]
+
+    def miss(end: FloatArray) -> float:
+        return min(math.hypot(float(end[0]) - u, float(end[1]) - v) for u, v in expected)
+
+    found_miss = miss(found.end)
     gain = FURTHER_GAIN_RATIO * settings.line_support_px
     if found_miss <= gain:
         return None
     for label in _clusters_ahead(found, cloud, labels, sizes, predicted_uv, settings):
         seed = np.flatnonzero(labels == label)
         other = _detect_from_seed(cloud, labels, piece_size, seed, settings, attach_h, predicted_uv, held)
+        if other is None:
+            other = _extended(found, seed, settings)
         if other is None or not _inside(other.end, *frame, settings.edge_margin_px):
             continue
-        miss = math.hypot(float(other.end[0]) - pu, float(other.end[1]) - pv)
-        if miss < found_miss - gain and found.line.along_at(*other.end) > found.end_along:
+        if miss(other.end) < found_miss - gain and found.line.along_at(*other.end) > found.end_along:
             return other
     return None
+
+
+def _extended(found: CableDetection, seed: npt.NDArray[np.intp], settings: EstimatorConfig) -> CableDetection | None:
+    """found's line carried on over the cluster `seed` to its far end, if it starts within the long gap."""
+    cloud, line = found.cloud, found.line
+    along = line.along(cloud.u[seed], cloud.v[seed])
+    if float(along.min()) - found.end_along > settings.line_long_gap_px:
+        return None
+    s_end = float(along.max())
+    members = np.concatenate([found.members, seed])
+    members_along = np.concatenate([found.members_along, along])
+    return CableDetection(cloud, members, line, line.origin + s_end * line.direction, members_along, s_end)
 
 
 def _clusters_ahead(

@@ -232,3 +232,21 @@ def test_the_load_cluster_further_along_and_nearer_the_prediction_extends_a_shor
     aside = (np.full(6, 193.0), np.arange(150.0, 161.0, 2.0))
     found = _select([NEAR_PART, aside], (193.0, 170.0))
     np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
+
+
+def test_the_load_outline_astride_the_line_extends_it_towards_the_end_last_seen() -> None:
+    # The load's outline (a disc 18 px across, 4 px to the line's side) 30 px beyond the near part's
+    # end: too wide for a line of its own and 22 px from the prediction, so no cable by itself. The
+    # prediction lags 18 px towards the short end; the end last seen is at the disc's far edge.
+    load = _disc((177.0, 150.0), 9.0)
+    cloud, labels = _cloud([NEAR_PART, load])
+    assert fit_line_through(ATTACH_H, *load, np.ones(load[0].size)).rms_px > SETTINGS.line_support_px
+    last_seen = HeldEnd((177.0, 142.0), allowance_px=60.0)  # not so long ago that the end may have moved
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 172.0), 346, 260, last_seen)
+    assert found is not None and not found.held
+    # The outline's far edge (its points lie on a 2 px grid: v = 143), on the near part's line.
+    np.testing.assert_allclose(found.end, [173.0, load[1].min()], atol=0.25)
+    # Without the end last seen the prediction alone decides, and it is nearer the near part's end.
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 172.0), 346, 260)
+    assert found is not None
+    np.testing.assert_allclose(found.end, [173.0, 190.0], atol=0.25)
