@@ -61,31 +61,39 @@ class HeldEnd:
     allowance_px: float
 
 
-def _detect_from_seed(
-    cloud: VoxelCloud,
-    labels: npt.NDArray[np.int64],
-    piece_size: npt.NDArray[np.int64],
-    seed: npt.NDArray[np.intp],
-    settings: EstimatorConfig,
-    attach_h: FloatArray,
-    predicted_uv: tuple[float, float] | None,
-    held: HeldEnd | None,
-) -> CableDetection | None:
+@dataclass(frozen=True, slots=True)
+class _Window:
+    """One window's clusters and what the track knows, as every rule below reads them."""
+
+    cloud: VoxelCloud
+    labels: npt.NDArray[np.int64]
+    sizes: npt.NDArray[np.int64]  # cluster sizes by label
+    # A cluster's size, or more than any band holds for clusters too small to be pieces of the cable.
+    piece_size: npt.NDArray[np.int64]
+    settings: EstimatorConfig
+    attach_h: FloatArray
+    predicted_uv: tuple[float, float] | None
+    held: HeldEnd | None
+    frame: tuple[int, int]  # width, height
+
+
+def _detect_from_seed(w: _Window, seed: npt.NDArray[np.intp]) -> CableDetection | None:
     """Line through a from the seed cluster, support from clusters lying along it, then the lower end."""
-    line = fit_line_through(attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
-    if line.rms_px > settings.line_support_px and not _load_blob(cloud, seed, line, settings, predicted_uv):
+    cloud, settings, held = w.cloud, w.settings, w.held
+    line = fit_line_through(w.attach_h, cloud.u[seed], cloud.v[seed], cloud.count[seed])
+    if line.rms_px > settings.line_support_px and not _load_blob(w, seed, line):
         return None  # not a line through the attachment point: something on the ground
-    near = _along_line(cloud, labels, piece_size, line, settings.line_support_px)
+    near = _along_line(w, line)
     if near.size < settings.min_cluster_size:
         return None
-    line = fit_line_through(attach_h, cloud.u[near], cloud.v[near], cloud.count[near])
-    near = _along_line(cloud, labels, piece_size, line, settings.line_support_px)
+    line = fit_line_through(w.attach_h, cloud.u[near], cloud.v[near], cloud.count[near])
+    near = _along_line(w, line)
     if near.size < settings.min_cluster_size:
         return None
-    line, near = _refit_freely(cloud, labels, piece_size, line, near, settings)
+    line, near = _refit_freely(w, line, near)
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
     near_along = line.along(cloud.u[near], cloud.v[near])
-    s_end = _lower_end(line, near_along, seed_end, settings, predicted_uv)
+    s_end = _lower_end(line, near_along, seed_end, settings, w.predicted_uv)
     if held is not None and _gone_quiet(line, near_along, s_end, held):
         return _held_on(cloud, near, line, near_along, line.along_at(*held.uv))
     s_end = _dense_end(cloud.count[near], near_along, s_end, settings)
@@ -98,12 +106,7 @@ def _detect_from_seed(
 
 
 def _refit_freely(
-    cloud: VoxelCloud,
-    labels: npt.NDArray[np.int64],
-    piece_size: npt.NDArray[np.int64],
-    line: CableLine,
-    near: npt.NDArray[np.intp],
-    settings: EstimatorConfig,
+    w: _Window, line: CableLine, near: npt.NDArray[np.intp]
 ) -> tuple[CableLine, npt.NDArray[np.intp]]:
     """A support spanning line_free_fit_span_px or more refitted with a free line, and that line's support.
 
@@ -113,13 +116,13 @@ def _refit_freely(
     line at the load, the end 40 px short). Long enough, the support fixes the direction by itself, and
     near the load, where the cable converges to its vanishing point, its edges meet its axis.
     """
-    u, v, w = cloud.u[near], cloud.v[near], cloud.count[near]
+    u, v, count = w.cloud.u[near], w.cloud.v[near], w.cloud.count[near]
     along = line.along(u, v)
-    if float(along.max() - along.min()) < settings.line_free_fit_span_px:
+    if float(along.max() - along.min()) < w.settings.line_free_fit_span_px:
         return line, near
-    free = fit_line_free(u, v, w, line)
-    kept = _along_line(cloud, labels, piece_size, free, settings.line_support_px)
-    return (free, kept) if kept.size >= settings.min_cluster_size else (line, near)
+    free = fit_line_free(u, v, count, line)
+    kept = _along_line(w, free)
+    return (free, kept) if kept.size >= w.settings.min_cluster_size else (line, near)
 
 
 def _dense_end(count: FloatArray, along: FloatArray, s_end: float, settings: EstimatorConfig) -> float:
@@ -152,10 +155,7 @@ def _dense_end(count: FloatArray, along: FloatArray, s_end: float, settings: Est
     return s_dense
 
 
-def _load_blob(
-    cloud: VoxelCloud, seed: npt.NDArray[np.intp], line: CableLine, settings: EstimatorConfig,
-    predicted_uv: tuple[float, float] | None,
-) -> bool:
+def _load_blob(w: _Window, seed: npt.NDArray[np.intp], line: CableLine) -> bool:
     """A seed too wide for the cable's line may still be the load's silhouette, near the prediction.
 
     At a turning point the cable above the load can go quiet while the load's silhouette, 20-25 px
@@ -163,11 +163,11 @@ def _load_blob(
     the 4 px a thin cable keeps (outdoor seed 13, 3.025-3.06 s: eight updates lost in a row). Within
     half the gate of the prediction, where the load is, such a blob is allowed; on the ground it is not.
     """
-    if predicted_uv is None or line.rms_px > LOAD_BLOB_RMS_RATIO * settings.line_support_px:
+    if w.predicted_uv is None or line.rms_px > LOAD_BLOB_RMS_RATIO * w.settings.line_support_px:
         return False
-    du = float(cloud.u[seed].mean()) - predicted_uv[0]
-    dv = float(cloud.v[seed].mean()) - predicted_uv[1]
-    return du * du + dv * dv <= (0.5 * settings.gate_px) ** 2
+    du = float(w.cloud.u[seed].mean()) - w.predicted_uv[0]
+    dv = float(w.cloud.v[seed].mean()) - w.predicted_uv[1]
+    return du * du + dv * dv <= (0.5 * w.settings.gate_px) ** 2
 
 
 def _gone_quiet(line: CableLine, along: FloatArray, s_end: float, held: HeldEnd) -> bool:
@@ -210,23 +210,17 @@ def _lower_end(
     return float(ends[int(np.argmin(np.abs(ends - s_pred)))])  # ties keep the usual gap (first)
 
 
-def _along_line(
-    cloud: VoxelCloud,
-    labels: npt.NDArray[np.int64],
-    piece_size: npt.NDArray[np.int64],
-    line: CableLine,
-    band_px: float,
-) -> npt.NDArray[np.intp]:
-    """Centroids in the band around the line whose cluster lies mostly in it: pieces of the cable.
-    piece_size is a cluster's size, or more than any band holds for clusters too small to be pieces.
+def _along_line(w: _Window, line: CableLine) -> npt.NDArray[np.intp]:
+    """Centroids within line_support_px of the line whose cluster lies mostly in that band: pieces of
+    the cable.
 
     A lone centroid or a cluster that only crosses the band (texture on the ground) does not count;
     outdoors the ground leaves isolated mixed voxels everywhere, some of them on the line's extension.
     """
-    in_band = np.flatnonzero(np.abs(line.across(cloud.u, cloud.v)) <= band_px)
-    label = labels[in_band]  # only the band's points from here: a tenth of the cloud or less
-    inside = np.bincount(label, minlength=piece_size.size)
-    return in_band[2 * inside[label] >= piece_size[label]]
+    in_band = np.flatnonzero(np.abs(line.across(w.cloud.u, w.cloud.v)) <= w.settings.line_support_px)
+    label = w.labels[in_band]  # only the band's points from here: a tenth of the cloud or less
+    inside = np.bincount(label, minlength=w.piece_size.size)
+    return in_band[2 * inside[label] >= w.piece_size[label]]
 
 
 def track_cable(
@@ -299,10 +293,10 @@ def select_cable(
     big = np.flatnonzero(sizes >= settings.min_cluster_size)
     # A lone centroid is never a piece of the cable: it needs more than the whole cloud in the band.
     piece_size = np.where(sizes >= 2, sizes, 2 * labels.size + 1)
+    w = _Window(cloud, labels, sizes, piece_size, settings, attach_h, predicted_uv, held, (width, height))
     largest: CableDetection | None = None
     for label in big[np.argsort(-sizes[big], kind="stable")]:
-        seed = np.flatnonzero(labels == label)
-        found = _detect_from_seed(cloud, labels, piece_size, seed, settings, attach_h, predicted_uv, held)
+        found = _detect_from_seed(w, np.flatnonzero(labels == label))
         if found is None or not _inside(found.end, width, height, settings.edge_margin_px):
             continue
         if largest is None:
@@ -312,27 +306,14 @@ def select_cable(
             # this end lies on it (the same cable, its load end cut off by a quiet stretch).
             if largest.members.size > DOMINANT_RATIO * found.members.size and not _on_line(found, largest, settings):
                 return _taking_over(largest, held)
-            further = _further_along(
-                found, cloud, labels, sizes, piece_size, settings, attach_h, predicted_uv, held, (width, height)
-            )
+            further = _further_along(w, found)
             return found if further is None else further
-    if largest is not None and _dominant(largest, labels, sizes, settings):
+    if largest is not None and _dominant(w, largest):
         return _taking_over(largest, held)
     return None
 
 
-def _further_along(
-    found: CableDetection,
-    cloud: VoxelCloud,
-    labels: npt.NDArray[np.int64],
-    sizes: npt.NDArray[np.int64],
-    piece_size: npt.NDArray[np.int64],
-    settings: EstimatorConfig,
-    attach_h: FloatArray,
-    predicted_uv: tuple[float, float] | None,
-    held: HeldEnd | None,
-    frame: tuple[int, int],
-) -> CableDetection | None:
+def _further_along(w: _Window, found: CableDetection) -> CableDetection | None:
     """A smaller cluster further along found's line whose end lies clearly nearer where the track
     expects the end (the prediction, or the end last seen): the load's end, which found's walk missed.
 
@@ -345,23 +326,23 @@ def _further_along(
     0.73 s). Only clusters beyond found's end, near its line and inside the gate are looked at, largest
     first; one that is no line of its own (a blob too wide, away from the prediction) extends found's.
     """
-    if predicted_uv is None:
+    if w.predicted_uv is None:
         return None
-    expected = [predicted_uv] if held is None else [predicted_uv, held.uv]
+    expected = [w.predicted_uv] if w.held is None else [w.predicted_uv, w.held.uv]
 
     def miss(end: FloatArray) -> float:
         return min(math.hypot(float(end[0]) - u, float(end[1]) - v) for u, v in expected)
 
     found_miss = miss(found.end)
-    gain = FURTHER_GAIN_RATIO * settings.line_support_px
+    gain = FURTHER_GAIN_RATIO * w.settings.line_support_px
     if found_miss <= gain:
         return None
-    for label in _clusters_ahead(found, cloud, labels, sizes, predicted_uv, settings):
-        seed = np.flatnonzero(labels == label)
-        other = _detect_from_seed(cloud, labels, piece_size, seed, settings, attach_h, predicted_uv, held)
+    for label in _clusters_ahead(w, found, w.predicted_uv):
+        seed = np.flatnonzero(w.labels == label)
+        other = _detect_from_seed(w, seed)
         if other is None:
-            other = _extended(found, seed, settings)
-        if other is None or not _inside(other.end, *frame, settings.edge_margin_px):
+            other = _extended(found, seed, w.settings)
+        if other is None or not _inside(other.end, *w.frame, w.settings.edge_margin_px):
             continue
         if miss(other.end) < found_miss - gain and found.line.along_at(*other.end) > found.end_along:
             return other
@@ -380,31 +361,25 @@ def _extended(found: CableDetection, seed: npt.NDArray[np.intp], settings: Estim
     return CableDetection(cloud, members, line, line.origin + s_end * line.direction, members_along, s_end)
 
 
-def _clusters_ahead(
-    found: CableDetection,
-    cloud: VoxelCloud,
-    labels: npt.NDArray[np.int64],
-    sizes: npt.NDArray[np.int64],
-    predicted_uv: tuple[float, float],
-    settings: EstimatorConfig,
-) -> list[int]:
+def _clusters_ahead(w: _Window, found: CableDetection, predicted_uv: tuple[float, float]) -> list[int]:
     """Clusters other than found's whose centroid lies beyond its end, near its line and inside the
     gate, largest first. Points are filtered first (a few vector operations), then their clusters."""
-    band = FURTHER_BAND_RATIO * settings.line_support_px
+    labels, sizes, gate = w.labels, w.sizes, w.settings.gate_px
+    band = FURTHER_BAND_RATIO * w.settings.line_support_px
     (pu, pv), line = predicted_uv, found.line
-    u, v = cloud.u, cloud.v
+    u, v = w.cloud.u, w.cloud.v
     ahead = np.flatnonzero((line.along(u, v) > found.end_along) & (np.abs(line.across(u, v)) <= band))
-    ahead = ahead[np.hypot(u[ahead] - pu, v[ahead] - pv) <= settings.gate_px]
+    ahead = ahead[np.hypot(u[ahead] - pu, v[ahead] - pv) <= gate]
     wanted = np.zeros(sizes.size, dtype=bool)
     wanted[labels[ahead]] = True
     wanted[labels[found.members]] = False
-    others = np.flatnonzero(wanted & (sizes >= settings.min_cluster_size))
+    others = np.flatnonzero(wanted & (sizes >= w.settings.min_cluster_size))
     out = []
     for label in others[np.argsort(-sizes[others], kind="stable")]:
         mine = labels == label
         mu, mv = float(u[mine].mean()), float(v[mine].mean())
         beyond = line.along_at(mu, mv) > found.end_along
-        if beyond and abs(line.across_at(mu, mv)) <= band and math.hypot(mu - pu, mv - pv) <= settings.gate_px:
+        if beyond and abs(line.across_at(mu, mv)) <= band and math.hypot(mu - pu, mv - pv) <= gate:
             out.append(int(label))
     return out
 
@@ -447,11 +422,9 @@ def _on_line(found: CableDetection, other: CableDetection, settings: EstimatorCo
     return abs(other.line.across_at(u, v)) <= settings.line_support_px and other.line.along_at(u, v) > other.end_along
 
 
-def _dominant(
-    found: CableDetection, labels: npt.NDArray[np.int64], sizes: npt.NDArray[np.int64], settings: EstimatorConfig
-) -> bool:
+def _dominant(w: _Window, found: CableDetection) -> bool:
     """The detection is large and far larger than any cluster outside it: nothing else looks like the cable."""
-    if found.members.size < 2 * settings.min_cluster_size:
+    if found.members.size < 2 * w.settings.min_cluster_size:
         return False
-    others = np.delete(sizes, np.unique(labels[found.members]))
+    others = np.delete(w.sizes, np.unique(w.labels[found.members]))
     return bool(others.size == 0 or found.members.size > DOMINANT_RATIO * int(others.max()))
