@@ -5,8 +5,11 @@ lower end is within the gate of where the cable was predicted; a line far larger
 re-acquire it elsewhere, unless the end near the prediction lies on it. At the swing's turning points,
 when the polarity filter leaves too little, track_cable follows the cable through all voxels near its
 last line, and when only the load's end has gone quiet (a walk, or a larger line taking over, ending
-short of it), the end is held where it was last seen (a HeldEnd from the caller). Pure functions of
-the voxel cloud.
+short of it), the end is held where it was last seen (a HeldEnd from the caller). Outdoors the long
+cable, seen from above, foreshortens into a dense knot at the load: a sparse tail past that knot is
+ground and is cut off, a compact cluster just beyond a short end, nearer where the end is expected,
+carries the end on, and a long support is refitted freely (the wide near part can show one edge,
+which a line through a does not fit). Pure functions of the voxel cloud.
 """
 
 from __future__ import annotations
