@@ -201,7 +201,7 @@ class CableEstimator:
         self._line = line
         self._misses = 0
         self._last = (float(end[0]), float(end[1]))  # until the Bezier gives a smoother prediction
-        if not tracked:
+        if not tracked and not self._jumped_beyond(end, line, t_now_us):
             self._last_seen, self._last_seen_us = self._last, t_now_us
         u, v = self._load_centre(end, line)
         t_us = self._end_time(found)
@@ -222,9 +222,27 @@ class CableEstimator:
         """
         if self._last_seen is None or self._track_length < self.history.capacity:
             return None
+        return HeldEnd(self._last_seen, self._reach_px(t_now_us))
+
+    def _reach_px(self, t_now_us: int) -> float:
+        """How far from the end last seen the end may now be seen: what it can have moved since (Eq. 8's
+        speed bound), plus the short gap."""
         est = self.config.estimator
-        moved_px = est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
-        return HeldEnd(self._last_seen, est.line_short_gap_px + moved_px)
+        return est.line_short_gap_px + est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
+
+    def _jumped_beyond(self, end: FloatArray, line: CableLine, t_now_us: int) -> bool:
+        """The end lies further along the line than the end last seen by more than it can have moved.
+
+        The load does not jump outwards; a walk does, when ground texture lined up with the cable joins
+        it past the load. Taken as the end last seen, such an end was then held for 60 ms against the
+        walks that came back to the load (outdoor seed 27, 2.40-2.51 s: theta_L 13-17 deg off). It is
+        still measured (the gate let it through); only the hold's reference stays where it was, and
+        catches up if the end really is out there once the allowance has grown to it.
+        """
+        if self._last_seen is None:
+            return False
+        ahead = line.along_at(float(end[0]), float(end[1])) - line.along_at(*self._last_seen)
+        return ahead > self._reach_px(t_now_us)
 
     def _load_centre(self, end: FloatArray, line: CableLine) -> tuple[float, float]:
         """The seen end, undistorted, stepped back along the line by the image radius of the load whose

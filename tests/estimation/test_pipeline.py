@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cableflight.config import Config
 from cableflight.estimation.attitude import AttitudeTrack
 from cableflight.estimation.offline import EstimateTable, estimate_recording, iter_updates
 from cableflight.estimation.pipeline import CableEstimator
@@ -109,3 +110,38 @@ def test_unix_epoch_timestamps_give_the_same_estimates(indoor_scene: SimulatedSc
     assert both.sum() > 100
     np.testing.assert_allclose(a.phi_L[both], b.phi_L[both], atol=1e-5)
     np.testing.assert_allclose(a.theta_L[both], b.theta_L[both], atol=1e-5)
+
+
+def _cable_events(t0_us: int, t1_us: int, v_end: int, rng: np.random.Generator) -> np.ndarray:
+    """Events of a thin cable on the image line through the attachment point (u = 173 for the default
+    mount), from the bottom border up to v_end, both polarities in every 3-px voxel row: 4 per row and ms."""
+    rows = np.arange(v_end, 260)
+    n = rows.size * 4 * (t1_us - t0_us) // 1000
+    t = np.sort(rng.integers(t0_us + 1, t1_us + 1, n))
+    return make_events(t, 173 + rng.integers(-1, 2, n), rng.choice(rows, n), rng.integers(0, 2, n))
+
+
+def _run(est: CableEstimator, ends: list[int], rng: np.random.Generator) -> list[float]:
+    """One 5 ms update per entry of `ends` (the cable's visible end, v px); the measured end's v."""
+    track, period, seen = AttitudeTrack.level(), est.update_period_us, []
+    for k, v_end in enumerate(ends):
+        t_now = (k + 1) * period
+        est.update(_cable_events(t_now - period, t_now, v_end, rng), t_now, track)
+        seen.append(est.last_measurement.v if est.last_measurement is not None else float("nan"))
+    return seen
+
+
+def test_an_end_that_jumps_outwards_is_measured_but_not_held_against_the_walk_back() -> None:
+    config = Config.model_validate({})
+    steady = [150] * 120  # longer than the Bezier's history: the track is established, holds may start
+    # A load end gone quiet (the walk falls 40 px short, nothing beyond): held where it was last seen.
+    est = CableEstimator(config)
+    seen = _run(est, steady + [190] * 3, np.random.default_rng(1))
+    assert seen[119] == pytest.approx(150.0, abs=3.0)
+    assert seen[-1] == pytest.approx(150.0, abs=3.0)
+    # Ground texture in line joins the walk for 5 ms, 40 px past the load: that end is measured while
+    # its events are in the 25 ms window; when the walk comes back to the load it is not held out there.
+    est = CableEstimator(config)
+    seen = _run(est, steady + [110] + [150] * 10, np.random.default_rng(1))
+    assert all(v == pytest.approx(110.0, abs=3.0) for v in seen[120:125])
+    assert all(v == pytest.approx(150.0, abs=3.0) for v in seen[125:])
