@@ -121,12 +121,14 @@ def _cable_events(t0_us: int, t1_us: int, v_end: int, rng: np.random.Generator) 
     return make_events(t, 173 + rng.integers(-1, 2, n), rng.choice(rows, n), rng.integers(0, 2, n))
 
 
-def _run(est: CableEstimator, ends: list[int], rng: np.random.Generator) -> list[float]:
-    """One 5 ms update per entry of `ends` (the cable's visible end, v px); the measured end's v."""
+def _run(est: CableEstimator, ends: list[int | None], rng: np.random.Generator) -> list[float]:
+    """One 5 ms update per entry of `ends` (the cable's visible end, v px, or None: no events); the
+    measured end's v."""
     track, period, seen = AttitudeTrack.level(), est.update_period_us, []
     for k, v_end in enumerate(ends):
         t_now = (k + 1) * period
-        est.update(_cable_events(t_now - period, t_now, v_end, rng), t_now, track)
+        events = make_events([], [], [], []) if v_end is None else _cable_events(t_now - period, t_now, v_end, rng)
+        est.update(events, t_now, track)
         seen.append(est.last_measurement.v if est.last_measurement is not None else float("nan"))
     return seen
 
@@ -134,14 +136,26 @@ def _run(est: CableEstimator, ends: list[int], rng: np.random.Generator) -> list
 def test_an_end_that_jumps_outwards_is_measured_but_not_held_against_the_walk_back() -> None:
     config = Config.model_validate({})
     steady = [150] * 120  # longer than the Bezier's history: the track is established, holds may start
-    # A load end gone quiet (the walk falls 40 px short, nothing beyond): held where it was last seen.
+    # A load end gone quiet (the walk falls 30 px short, nothing beyond): once the 25 ms window holds
+    # none of the old end's events (5 updates), the end is held where it was last seen.
     est = CableEstimator(config)
-    seen = _run(est, steady + [190] * 3, np.random.default_rng(1))
+    seen = _run(est, steady + [180] * 8, np.random.default_rng(1))
     assert seen[119] == pytest.approx(150.0, abs=3.0)
-    assert seen[-1] == pytest.approx(150.0, abs=3.0)
+    assert all(v == pytest.approx(150.0, abs=3.0) for v in seen[-3:])
     # Ground texture in line joins the walk for 5 ms, 40 px past the load: that end is measured while
     # its events are in the 25 ms window; when the walk comes back to the load it is not held out there.
     est = CableEstimator(config)
     seen = _run(est, steady + [110] + [150] * 10, np.random.default_rng(1))
     assert all(v == pytest.approx(110.0, abs=3.0) for v in seen[120:125])
     assert all(v == pytest.approx(150.0, abs=3.0) for v in seen[125:])
+
+
+def test_after_a_loss_a_short_end_is_not_held_until_the_new_track_is_established() -> None:
+    # The same quiet load end as above, but after the cable was lost for longer than reacquire_after
+    # updates and found again: what a new track sees first may be ground, so it holds nothing yet.
+    config = Config.model_validate({})
+    window_updates = round(config.estimator.window_ms / config.estimator.update_period_ms)
+    lost = [None] * (window_updates + config.estimator.reacquire_after + 2)  # the window drains first
+    est = CableEstimator(config)
+    seen = _run(est, [150] * 120 + lost + [150] * 10 + [180] * 8, np.random.default_rng(2))
+    assert all(v == pytest.approx(180.0, abs=3.0) for v in seen[-3:])
