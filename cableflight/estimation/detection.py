@@ -35,9 +35,9 @@ LOAD_BLOB_RMS_RATIO = 1.25
 # Voxels holding less than this share of the line's 90th-percentile event count are sparse (ground texture
 # lined up with the cable past the load, not the cable's foreshortened lower part).
 SPARSE_COUNT_RATIO = 0.25
-# A smaller cluster may extend a line whose end fell short of where the track expects it if its centroid
-# lies within this many times line_support_px of the line, and if its end is nearer the expected end by
-# this second many times line_support_px.
+# A smaller cluster may carry on a line whose end fell short of where the track expects it: if its
+# centroid lies within FURTHER_BAND_RATIO x line_support_px of the line, and its end is nearer the expected
+# end by FURTHER_GAIN_RATIO x line_support_px.
 FURTHER_BAND_RATIO = 3.0
 FURTHER_GAIN_RATIO = 2.5
 
