@@ -120,10 +120,6 @@ class EstimatorConfig(_Section):
     # taking over that passes within that distance of the end last seen (_taking_over).
     line_short_gap_px: float = Field(default=16.0, gt=0.0)
     line_long_gap_px: float = Field(default=45.0, gt=0.0)
-    # Support spanning at least this along the line is refitted freely, not through the projected
-    # attachment point: the wide near-camera part of the cable shows one edge, and a line through a
-    # fitted to it misses the load by 4-8 px.
-    line_free_fit_span_px: float = Field(default=80.0, gt=0.0)
     # An end this close to the image border may be the border, not the load: no detection.
     edge_margin_px: float = Field(default=3.0, ge=0.0)
     # A cluster whose lower end lies further than this from the predicted lower end is not the cable...

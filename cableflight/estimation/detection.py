@@ -7,9 +7,8 @@ when the polarity filter leaves too little, track_cable follows the cable throug
 last line, and when only the load's end has gone quiet (a walk, or a larger line taking over, ending
 short of it), the end is held where it was last seen (a HeldEnd from the caller). Outdoors the long
 cable, seen from above, foreshortens into a dense knot at the load: a sparse tail past that knot is
-ground and is cut off, a compact cluster just beyond a short end, nearer where the end is expected,
-carries the end on, and a long support is refitted freely (the wide near part can show one edge,
-which a line through a does not fit). Pure functions of the voxel cloud.
+ground and is cut off, and a compact cluster just beyond a short end, nearer where the end is
+expected, carries the end on. Pure functions of the voxel cloud.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cableflight.config import EstimatorConfig
-from cableflight.estimation.line import CableLine, fit_line_free, fit_line_through, lower_end, lower_ends
+from cableflight.estimation.line import CableLine, fit_line_through, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
 __all__ = ["CableDetection", "HeldEnd", "near_prediction", "select_cable", "track_cable"]
@@ -93,7 +92,6 @@ def _detect_from_seed(w: _Window, seed: npt.NDArray[np.intp]) -> CableDetection 
     near = _along_line(w, line)
     if near.size < settings.min_cluster_size:
         return None
-    line, near = _refit_freely(w, line, near)
     seed_end = float(line.along(cloud.u[seed], cloud.v[seed]).max())
     near_along = line.along(cloud.u[near], cloud.v[near])
     s_end = _lower_end(line, near_along, seed_end, settings, w.predicted_uv)
@@ -106,26 +104,6 @@ def _detect_from_seed(w: _Window, seed: npt.NDArray[np.intp]) -> CableDetection 
         return None  # the refitted line's support lies beyond a gap from the seed: not one cable
     end = line.origin + s_end * line.direction
     return CableDetection(cloud, members, line, end, near_along[within], s_end)
-
-
-def _refit_freely(
-    w: _Window, line: CableLine, near: npt.NDArray[np.intp]
-) -> tuple[CableLine, npt.NDArray[np.intp]]:
-    """A support spanning line_free_fit_span_px or more refitted with a free line, and that line's support.
-
-    Near the camera the cable is 6-10 px wide in the image and what passes the polarity filter there can
-    be one of its edges. The line through a that fits such an edge passes the load 4-8 px off, outside
-    the band, and the walk stops short of it (outdoor seed 13 at 1.85 s: the support 6 px off the true
-    line at the load, the end 40 px short). Long enough, the support fixes the direction by itself, and
-    near the load, where the cable converges to its vanishing point, its edges meet its axis.
-    """
-    u, v, count = w.cloud.u[near], w.cloud.v[near], w.cloud.count[near]
-    along = line.along(u, v)
-    if float(along.max() - along.min()) < w.settings.line_free_fit_span_px:
-        return line, near
-    free = fit_line_free(u, v, count, line)
-    kept = _along_line(w, free)
-    return (free, kept) if kept.size >= w.settings.min_cluster_size else (line, near)
 
 
 def _dense_end(count: FloatArray, along: FloatArray, s_end: float, settings: EstimatorConfig) -> float:

@@ -5,9 +5,7 @@ through A's projection a (a known point, usually far outside the frame because A
 Fitting the line through a, rather than freely, leaves one parameter (its angle about a), which a short or
 broken cluster still fixes well. All mixed-polarity centroids close to that line then support it, from
 any cluster: at the swing's turning points the cable makes few events and falls apart into pieces, and
-the piece nearest the load is the one that matters. A support long enough to fix the direction by itself
-is refitted freely (detection.py): the constraint then only carries a's errors in (the mount's
-calibration, and the near-camera part of the cable, wide in the image, showing one edge).
+the piece nearest the load is the one that matters.
 
 Which end is "lower" follows from projective geometry rather than from a fixed image axis. Along the
 image line the visible cable runs from the image border towards the vanishing point of the cable's
@@ -24,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CableLine", "fit_line_free", "fit_line_through", "lower_end", "lower_ends"]
+__all__ = ["CableLine", "fit_line_through", "lower_end", "lower_ends"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -76,17 +74,6 @@ def fit_line_through(attach_h: FloatArray, u: FloatArray, v: FloatArray, weight:
     if (c * float(weight @ du) + s * float(weight @ dv) < 0) != (attach_h[2] < 0):
         c, s = -c, -s
     return CableLine(np.array([a0, a1]), np.array([c, s]), rms)
-
-
-def fit_line_free(u: FloatArray, v: FloatArray, weight: FloatArray, like: CableLine) -> CableLine:
-    """Least-squares line through the points' weighted centroid (both its parameters fitted), oriented
-    towards the load as `like` is."""
-    total = float(weight.sum())
-    centre = np.array([float(weight @ u) / total, float(weight @ v) / total])
-    c, s, rms = _principal_axis(u - centre[0], v - centre[1], weight, total)
-    if c * float(like.direction[0]) + s * float(like.direction[1]) < 0:
-        c, s = -c, -s
-    return CableLine(centre, np.array([c, s]), rms)
 
 
 def _principal_axis(du: FloatArray, dv: FloatArray, weight: FloatArray, total: float) -> tuple[float, float, float]:

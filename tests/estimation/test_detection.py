@@ -176,25 +176,6 @@ def test_the_load_silhouette_near_the_prediction_passes_for_the_cable_and_elsewh
     assert select_cable(cloud, labels, SETTINGS, ATTACH_H, None, 346, 260) is None
 
 
-def test_a_long_support_that_misses_the_attachment_point_is_refitted_freely() -> None:
-    # 100 px of cable (v 150-250) on a line 0.08 px/px off the one through a, then the load's piece
-    # (v 128-140) on the same line. The line through a that fits the support passes the load's piece
-    # 4.6 px off, outside the band; the free line runs through it and the walk reaches v = 128.
-    def tilted(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return 173.0 + 0.08 * (v - 150.0), v
-
-    pieces = [tilted(np.arange(150.0, 251.0, 2.0)), tilted(np.arange(128.0, 141.0, 2.0))]
-    cloud, labels = _cloud(pieces)
-    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, None, 346, 260)
-    assert found is not None
-    np.testing.assert_allclose(found.end, [173.0 + 0.08 * (128.0 - 150.0), 128.0], atol=1e-6)
-    # A support shorter than line_free_fit_span_px keeps the line through a, whose walk stops at v = 150.
-    short_span = SETTINGS.model_copy(update={"line_free_fit_span_px": 120.0})
-    found = select_cable(cloud, labels, short_span, ATTACH_H, None, 346, 260)
-    assert found is not None
-    assert found.end[1] == pytest.approx(150.0, abs=0.5)
-
-
 def test_a_sparse_tail_past_the_densest_part_is_cut_off_and_a_sparse_load_end_is_not() -> None:
     along = np.arange(0.0, 100.0, 3.0)  # 0..99
     # Counts rising towards the load (the foreshortened lower cable and the load) up to 60 px, then

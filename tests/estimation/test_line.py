@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cableflight.estimation.line import CableLine, fit_line_free, fit_line_through, lower_end
+from cableflight.estimation.line import fit_line_through, lower_end
 
 
 def _points_on(
@@ -45,18 +45,3 @@ def test_lower_end_stops_at_a_gap() -> None:
     assert lower_end(line.along(u, v), start=20.0, max_gap_px=10.0) == pytest.approx(20.0)
     assert lower_end(line.along(u, v), start=95.0, max_gap_px=25.0) == pytest.approx(95.0)
 
-
-def test_a_free_line_fits_points_that_miss_the_attachment_point() -> None:
-    # 100 px of cable on a line that passes a (173, -245) 50 px off: a free fit follows it exactly.
-    u, v = _points_on(np.array([173.0, 250.0]), -np.pi / 2 + 0.1, np.linspace(0.0, 100.0, 34))
-    weight = np.ones_like(u)
-    towards_load = CableLine(np.array([173.0, -245.0]), np.array([0.0, -1.0]))
-    free = fit_line_free(u, v, weight, towards_load)
-    np.testing.assert_allclose(free.direction, [np.cos(-np.pi / 2 + 0.1), np.sin(-np.pi / 2 + 0.1)], atol=1e-9)
-    assert free.rms_px < 1e-6
-    np.testing.assert_allclose(free.across(u, v), 0.0, atol=1e-9)
-    through_a = fit_line_through(np.array([173.0, -245.0, -1.0]), u, v, weight)
-    assert through_a.rms_px > 1.0
-    # Oriented as the line it replaces: towards the load, whichever way that one points.
-    away = CableLine(towards_load.origin, -towards_load.direction)
-    np.testing.assert_allclose(fit_line_free(u, v, weight, away).direction, -free.direction, atol=1e-9)
