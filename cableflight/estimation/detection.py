@@ -118,9 +118,11 @@ def _dense_end(count: FloatArray, along: FloatArray, s_end: float, settings: Est
     point the load's end is the sparse one and the dense part lies far up the line (seed 3 at 2.30 s,
     27 px): then nothing is cut.
     """
-    densest = float(along[int(np.argmax(count))])
-    if 0.0 <= s_end - densest < settings.line_short_gap_px:
-        return s_end  # the densest voxel is dense: no sparse tail that long (the common case, decided cheaply)
+    # Decided cheaply in the common case: a voxel in the walk's last short gap holding a quarter of the
+    # line's largest count is dense whatever the percentile, so no tail that long is sparse.
+    last = (along > s_end - settings.line_short_gap_px) & (along <= s_end + 1e-9)
+    if bool((count[last] >= SPARSE_COUNT_RATIO * float(count.max())).any()):
+        return s_end
     upto = along <= s_end + 1e-9
     along, count = along[upto], count[upto]
     if along.size < 2 * settings.min_cluster_size:
@@ -312,7 +314,8 @@ def _further_along(w: _Window, found: CableDetection) -> CableDetection | None:
     expected = [w.predicted_uv] if w.held is None else [w.predicted_uv, w.held.uv]
 
     def miss(end: FloatArray) -> float:
-        return min(math.hypot(float(end[0]) - u, float(end[1]) - v) for u, v in expected)
+        eu, ev = float(end[0]), float(end[1])
+        return min(math.hypot(eu - u, ev - v) for u, v in expected)
 
     found_miss = miss(found.end)
     gain = FURTHER_GAIN_RATIO * w.settings.line_support_px
