@@ -1,41 +1,68 @@
 """Estimator accuracy on simulated scenes, several seeds each, against the simulator's ground truth.
 
 Usage:
-    python tools/bench/accuracy.py [--duration S] [--seeds 1 2 3] [--no-append]
+    python tools/bench/accuracy.py [--duration S] [--seeds 1 2 3] [--scenes indoor outdoor]
+                                   [--cache DIR] [--no-append]
 
 Prints RMSE of each angle and rate and the detection rate per scene and seed (all valid estimates,
 warm-up included), and appends the table to docs/accuracy.md with the machine and the command.
+
+Simulating a 4 s outdoor scene takes about 50 s; scoring it takes about 1 s. With --cache DIR each
+scene is written there once as an ordinary recording (events.npz, truth.csv, attitude.csv, config.toml,
+what `cableflight simulate-events` writes) and read back from it on later runs, through the same path
+as `cableflight estimate`: comparing detector changes over 30 seeds then takes seconds, not half an hour.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
+from pathlib import Path
 
 from record import append_section
 
-from cableflight.estimation.attitude import AttitudeTrack
-from cableflight.estimation.offline import estimate_recording
-from cableflight.estimation.report import TRUTH_HEADER, Accuracy, accuracy, format_accuracy
+from cableflight.commands import run_estimate
+from cableflight.estimation.report import Accuracy, format_accuracy
+from cableflight.sim.recording import write_recording
 from cableflight.sim.scenes import make_scene, simulate
+
+
+def _recording(name: str, seed: int, duration_s: float, cache: Path | None, work: Path) -> Path:
+    """The directory holding scene `name` at `seed`, simulated and written there unless already cached.
+    config.toml is written last, so a directory an interrupted run left without it is simulated again."""
+    out = (cache if cache is not None else work) / f"{name}-seed{seed}-{duration_s:g}s"
+    if cache is None or not (out / "config.toml").exists():
+        write_recording(simulate(make_scene(name, seed), duration_s, seed), out)
+    return out
+
+
+def _score(out: Path) -> tuple[Accuracy, float]:
+    """Accuracy of the estimate of one recording, read as `cableflight estimate` reads it, and its event rate."""
+    run = run_estimate(out / "events.npz", out / "config.toml", out / "attitude.csv", out / "truth.csv")
+    if run.accuracy is None:
+        raise SystemExit(f"{out}: no truth to score against")
+    t = run.recording.events["t"]
+    rate = t.shape[0] / max(float(t[-1] - t[0]) / 1e6, 1e-9) if t.shape[0] else 0.0
+    return run.accuracy, rate
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=4.0)
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    parser.add_argument("--scenes", nargs="+", choices=("indoor", "outdoor"), default=["indoor", "outdoor"])
+    parser.add_argument("--cache", type=Path, help="keep the simulated recordings here and reuse them")
     parser.add_argument("--no-append", action="store_true")
     args = parser.parse_args()
     rows: list[tuple[str, Accuracy]] = []
     rates: list[str] = []
-    for name in ("indoor", "outdoor"):
-        for seed in args.seeds:
-            scene = simulate(make_scene(name, seed), args.duration, seed)
-            track = AttitudeTrack.from_samples(scene.t_us, *scene.attitude.T)
-            table = estimate_recording(scene.events, scene.config, track)
-            truth = dict(zip(TRUTH_HEADER, [scene.t_us / 1e6, *scene.truth.T], strict=True))
-            rows.append((f"{name} seed {seed}", accuracy(table, truth)))
-            rates.append(f"{name} seed {seed}: {scene.stats['events_per_s'] / 1e6:.2f} Mev/s")
-            print(format_accuracy(rows[-1:]).splitlines()[-1], flush=True)
+    with tempfile.TemporaryDirectory() as work:
+        for name in args.scenes:
+            for seed in args.seeds:
+                score, rate = _score(_recording(name, seed, args.duration, args.cache, Path(work)))
+                rows.append((f"{name} seed {seed}", score))
+                rates.append(f"{name} seed {seed}: {rate / 1e6:.2f} Mev/s")
+                print(format_accuracy(rows[-1:]).splitlines()[-1], flush=True)
     text = format_accuracy(rows)
     print(text)
     if not args.no_append:
