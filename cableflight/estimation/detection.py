@@ -321,8 +321,7 @@ def _further_along(w: _Window, found: CableDetection) -> CableDetection | None:
     gain = FURTHER_GAIN_RATIO * w.settings.line_support_px
     if found_miss <= gain:
         return None
-    for label in _clusters_ahead(w, found, w.predicted_uv):
-        seed = np.flatnonzero(w.labels == label)
+    for seed in _clusters_ahead(w, found, w.predicted_uv):
         other = _detect_from_seed(w, seed)
         if other is None:
             other = _extended(found, seed, w.settings)
@@ -345,9 +344,12 @@ def _extended(found: CableDetection, seed: npt.NDArray[np.intp], settings: Estim
     return CableDetection(cloud, members, line, line.origin + s_end * line.direction, members_along, s_end)
 
 
-def _clusters_ahead(w: _Window, found: CableDetection, predicted_uv: tuple[float, float]) -> list[int]:
-    """Clusters other than found's whose centroid lies beyond its end, near its line and inside the
-    gate, largest first. Points are filtered first (a few vector operations), then their clusters."""
+def _clusters_ahead(
+    w: _Window, found: CableDetection, predicted_uv: tuple[float, float]
+) -> list[npt.NDArray[np.intp]]:
+    """The centroids of each cluster other than found's whose centroid lies beyond its end, near its
+    line and inside the gate, largest first. Points are filtered first (a few vector operations), then
+    their clusters."""
     labels, sizes, gate = w.labels, w.sizes, w.settings.gate_px
     band = FURTHER_BAND_RATIO * w.settings.line_support_px
     (pu, pv), line = predicted_uv, found.line
@@ -360,11 +362,11 @@ def _clusters_ahead(w: _Window, found: CableDetection, predicted_uv: tuple[float
     others = np.flatnonzero(wanted & (sizes >= w.settings.min_cluster_size))
     out = []
     for label in others[np.argsort(-sizes[others], kind="stable")]:
-        mine = labels == label
+        mine = np.flatnonzero(labels == label)
         mu, mv = float(u[mine].mean()), float(v[mine].mean())
         beyond = line.along_at(mu, mv) > found.end_along
         if beyond and abs(line.across_at(mu, mv)) <= band and math.hypot(mu - pu, mv - pv) <= gate:
-            out.append(int(label))
+            out.append(mine)
     return out
 
 
