@@ -39,6 +39,9 @@ FloatArray = npt.NDArray[np.float64]
 QUALITY_FULL_SIZE = 40.0
 # A detection's time is that of the centroids within this many voxels of its end.
 END_TIME_REACH = 1.0
+# An end seen this many times line_support_px (plus what the load can have moved) short of the end last
+# seen has fallen back faster than the load moves: it does not become the end last seen.
+FALL_BACK_RATIO = 2.0
 
 
 class AttitudeSource(Protocol):
@@ -201,7 +204,7 @@ class CableEstimator:
         self._line = line
         self._misses = 0
         self._last = (float(end[0]), float(end[1]))  # until the Bezier gives a smoother prediction
-        if not tracked and not self._jumped_beyond(end, line, t_now_us):
+        if not tracked and not self._moved_too_far(end, line, t_now_us):
             self._last_seen, self._last_seen_us = self._last, t_now_us
         u, v = self._load_centre(end, line)
         t_us = self._end_time(found)
@@ -230,19 +233,32 @@ class CableEstimator:
         est = self.config.estimator
         return est.line_short_gap_px + est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
 
-    def _jumped_beyond(self, end: FloatArray, line: CableLine, t_now_us: int) -> bool:
-        """The end lies further along the line than the end last seen by more than it can have moved.
+    def _moved_too_far(self, end: FloatArray, line: CableLine, t_now_us: int) -> bool:
+        """The end lies further from the end last seen, along the line, than the load can have moved:
+        it is measured (the gate let it through), but it does not become the hold's reference.
 
-        The load does not jump outwards; a walk does, when ground texture lined up with the cable joins
-        it past the load. Taken as the end last seen, such an end was then held for 60 ms against the
-        walks that came back to the load (outdoor seed 27, 2.40-2.51 s: theta_L 13-17 deg off). It is
-        still measured (the gate let it through); only the hold's reference stays where it was, and
-        catches up if the end really is out there once the allowance has grown to it.
+        Outwards: the load does not jump away; a walk does, when ground texture lined up with the
+        cable joins it past the load. Taken as the end last seen, such an end was then held for 60 ms
+        against the walks that came back to the load (outdoor seed 27, 2.40-2.51 s: theta_L 13-17 deg
+        off). The margin there is the short gap, as the hold's own.
+
+        Inwards: a load end going quiet shortens the walk in steps, each within the hold's allowance,
+        and each one taken as the end last seen walked the reference up the cable with the walk, so
+        nothing was held (outdoor seed 42, 3.26-3.29 s: the load at v = 118 px, the walk's end at 121,
+        136, 139, 145, 148; theta_L up to 13 deg off for 700 ms). There the margin is FALL_BACK_RATIO x
+        line_support_px, half the short gap: 4 px kept an overshoot taken as the reference from ever
+        coming back (seed 14, 1.04 -> 5.02 deg). Seed 45, where the ratchet was first seen, gains less
+        (9.70 -> 8.53 deg): its walk falls back 30 px at once, after the allowance has grown. Either
+        way the reference catches up once what the load can have moved since has grown to the end.
         """
         if self._last_seen is None:
             return False
+        est = self.config.estimator
         ahead = line.along_at(float(end[0]), float(end[1])) - line.along_at(*self._last_seen)
-        return ahead > self._reach_px(t_now_us)
+        if ahead >= 0.0:
+            return ahead > self._reach_px(t_now_us)
+        moved = est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
+        return -ahead > FALL_BACK_RATIO * est.line_support_px + moved
 
     def _load_centre(self, end: FloatArray, line: CableLine) -> tuple[float, float]:
         """The seen end, undistorted, stepped back along the line by the image radius of the load whose

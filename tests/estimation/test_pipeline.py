@@ -159,3 +159,21 @@ def test_after_a_loss_a_short_end_is_not_held_until_the_new_track_is_established
     est = CableEstimator(config)
     seen = _run(est, [150] * 120 + lost + [150] * 10 + [180] * 8, np.random.default_rng(2))
     assert all(v == pytest.approx(180.0, abs=3.0) for v in seen[-3:])
+
+
+def test_an_end_falling_back_in_quick_steps_is_held_until_the_load_can_have_moved_there() -> None:
+    # A load end gone quiet in two steps of 17 px, each one the moment the 25 ms window drains of the
+    # longer walk: each step is within the hold's allowance, but both together are faster than the
+    # load moves. Taken as the end last seen, the first step carried the hold's reference up the cable
+    # and the second was not held either (the walk's end straight away).
+    config = Config.model_validate({})
+    est = CableEstimator(config)
+    seen = _run(est, [150] * 120 + [167] * 3 + [184] * 10, np.random.default_rng(3))
+    steps = [round(v) for v in seen[120:]]
+    first, second = steps.index(167) + 120, steps.index(184) + 120  # when each step is measured
+    assert all(v == pytest.approx(150.0, abs=3.0) for v in seen[:first][-5:])
+    # The second step is held where the load was seen, until what the load can have moved since
+    # (Eq. 8's speed bound plus the short gap) reaches it: then the reference catches up.
+    held = seen[first + 3 : second]
+    assert len(held) >= 2 and all(v == pytest.approx(150.0, abs=3.0) for v in held)
+    assert all(v == pytest.approx(184.0, abs=3.0) for v in seen[second:])
