@@ -42,6 +42,9 @@ END_TIME_REACH = 1.0
 # An end seen this many times line_support_px (plus what the load can have moved) short of the end last
 # seen has fallen back faster than the load moves: it does not become the end last seen.
 FALL_BACK_RATIO = 2.0
+# The end last seen is held once the track has lasted this share of the Bezier's history: a younger track
+# may still be on ground texture.
+HOLD_AFTER_HISTORY_SHARE = 0.7
 
 
 class AttitudeSource(Protocol):
@@ -214,16 +217,21 @@ class CableEstimator:
         return self.last_measurement
 
     def _held_end(self, t_now_us: int) -> HeldEnd | None:
-        """Where a quiet load end is held: the last end seen, once the track has lasted as many
-        detections as the Bezier's history holds.
+        """Where a quiet load end is held: the last end seen, once the track has lasted
+        HOLD_AFTER_HISTORY_SHARE of the detections the Bezier's history holds.
 
         Before that the track may still be on a wrong end (acquisition over ground texture in line with
         the cable, outdoor seed 4's first 0.25 s), and holding it would keep it there. It is counted from
         the last (re)acquisition, not from the start: after the cable was lost for reacquire_after
         updates the history is still full, and a re-acquisition on ground texture 100 px away was held
-        for 160 ms in a trial of a looser hold (outdoor seed 7, 3.26 s).
+        for 160 ms in a trial of a looser hold (outdoor seed 7, 3.26 s). The whole history (the earlier
+        rule) left a young track nothing to hold: outdoor seed 56's load end went quiet 60 detections
+        into the track, the walk fell back 32 px and the cable's near part took over (0.43-0.69 s,
+        theta_L up to 12 deg off; 2.80 -> 1.04 deg). 40 % (what the estimate needs to be valid)
+        re-opened seed 7's case (2.26 -> 2.75 deg); 50 % and 70 % did as well as each other on seeds
+        1-60 except seeds 6 and 34 (1.39 -> 1.59, 1.10 -> 1.41 at 50 %).
         """
-        if self._last_seen is None or self._track_length < self.history.capacity:
+        if self._last_seen is None or self._track_length < HOLD_AFTER_HISTORY_SHARE * self.history.capacity:
             return None
         return HeldEnd(self._last_seen, self._reach_px(t_now_us))
 
