@@ -7,8 +7,9 @@ when the polarity filter leaves too little, track_cable follows the cable throug
 last line, and when only the load's end has gone quiet (a walk, or a larger line taking over, ending
 short of it), the end is held where it was last seen (a HeldEnd from the caller). Outdoors the long
 cable, seen from above, foreshortens into a dense knot at the load: a sparse tail past that knot is
-ground and is cut off, and a compact cluster just beyond a short end, nearer where the end is
-expected, carries the end on. Pure functions of the voxel cloud.
+ground and is cut off; a compact cluster just beyond a short end, nearer where the end is expected,
+carries the end on, and so does a larger line that carries the line on past its end (the lower part,
+when the track is on the near part). Pure functions of the voxel cloud.
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ SPARSE_COUNT_RATIO = 0.25
 # end by FURTHER_GAIN_RATIO x line_support_px.
 FURTHER_BAND_RATIO = 3.0
 FURTHER_GAIN_RATIO = 2.5
+# A line this many times larger than the one near the prediction, carrying it on past its end, is the
+# cable's lower part (the one near the prediction its near part).
+CARRY_ON_RATIO = 1.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -289,11 +293,35 @@ def select_cable(
             # this end lies on it (the same cable, its load end cut off by a quiet stretch).
             if largest.members.size > DOMINANT_RATIO * found.members.size and not _on_line(found, largest, settings):
                 return _taking_over(largest, held)
+            if largest is not found and _carries_on(found, largest, settings):
+                return largest
             further = _further_along(w, found)
             return found if further is None else further
     if largest is not None and _dominant(w, largest):
         return _taking_over(largest, held)
     return None
+
+
+def _carries_on(found: CableDetection, larger: CableDetection, settings: EstimatorConfig) -> bool:
+    """A line CARRY_ON_RATIO times larger than found's passes through found's end and carries on
+    beyond it: found is the part of the cable near the camera, the larger line the lower part, where
+    the load is.
+
+    The 3.8 m outdoor cable seen from above shows two parts when its middle is quiet: the near part,
+    long in the image, and the foreshortened lower part with the load, a dense knot. A track that took
+    the near part (its end 100 px short of the load: outdoor seed 55 from 0.33 s, when the near part
+    was the only large line) kept it, the gate keeping the knot out while it grew to 80-130 centroids
+    (1.1-2.6 times the near part) in line with it (theta_L 28 deg off for 200 ms). Found's end may lie
+    as far off the larger line as _further_along allows a piece ahead. At 1.5 times, seeds 1-60 gained
+    (seed 55 8.63 -> 5.17, 45 8.53 -> 6.21, 44 2.42 -> 1.97 deg) and none lost; at 1 time texture
+    lined up with the cable past the load, larger than a held end's line, took it 110 px out (seed 60).
+    """
+    if larger.members.size <= CARRY_ON_RATIO * found.members.size:
+        return False
+    u, v = float(found.end[0]), float(found.end[1])
+    if abs(larger.line.across_at(u, v)) > FURTHER_BAND_RATIO * settings.line_support_px:
+        return False
+    return larger.end_along - larger.line.along_at(u, v) > settings.line_short_gap_px
 
 
 def _further_along(w: _Window, found: CableDetection) -> CableDetection | None:

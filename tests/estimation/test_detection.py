@@ -231,3 +231,18 @@ def test_the_load_outline_astride_the_line_extends_it_towards_the_end_last_seen(
     found = select_cable(cloud, labels, SETTINGS, ATTACH_H, (173.0, 172.0), 346, 260)
     assert found is not None
     np.testing.assert_allclose(found.end, [173.0, 190.0], atol=0.25)
+
+
+def test_a_larger_line_carrying_the_near_part_on_past_its_end_is_the_cable() -> None:
+    # The track is on the near part (its end predicted at v = 188); the cable's lower part, 2.6 times
+    # larger, lies 50 px further on, on a line 1 deg off (9 px from the near part's end): no walk
+    # bridges the quiet middle, and the gate keeps it out. It carries the near part on: the load is there.
+    lower = _through_attach(np.arange(60.0, 141.0), 0.02)
+    found = _select([NEAR_PART, lower], (173.0, 188.0))
+    np.testing.assert_allclose(found.end, [173.0 + 0.02 * (60.0 + 245.0), 60.0], atol=0.25)
+    # Only 1.2 times larger: not taken over.
+    found = _select([NEAR_PART, _through_attach(np.arange(60.0, 97.0), 0.02)], (173.0, 188.0))
+    np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
+    # As large but on another line (22 px from the near part's end): another line, not this cable.
+    found = _select([NEAR_PART, _through_attach(np.arange(60.0, 141.0), 0.05)], (173.0, 188.0))
+    np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
