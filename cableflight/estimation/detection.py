@@ -313,8 +313,9 @@ def _carries_on(found: CableDetection, larger: CableDetection, settings: Estimat
     was the only large line) kept it, the gate keeping the knot out while it grew to 80-130 centroids
     (1.1-2.6 times the near part) in line with it (theta_L 28 deg off for 200 ms). Found's end may lie
     as far off the larger line as _further_along allows a piece ahead. At 1.5 times, seeds 1-60 gained
-    (seed 55 8.63 -> 5.17, 45 8.53 -> 6.21, 44 2.42 -> 1.97 deg) and none lost; at 1 time texture
-    lined up with the cable past the load, larger than a held end's line, took it 110 px out (seed 60).
+    (seed 55 8.63 -> 5.17, 45 8.53 -> 6.21, 44 2.26 -> 1.97 deg) and none lost more than 0.05 deg; at
+    1 time texture lined up with the cable past the load, larger than a held end's line, took it 110 px
+    out (seed 60).
     """
     if larger.members.size <= CARRY_ON_RATIO * found.members.size:
         return False
