@@ -258,6 +258,9 @@ class CableEstimator:
         coming back (seed 14, 1.04 -> 5.02 deg). Seed 45, where the ratchet was first seen, gains less
         (9.70 -> 8.53 deg): its walk falls back 30 px at once, after the allowance has grown. Either
         way the reference catches up once what the load can have moved since has grown to the end.
+        An end last seen off this line by more than that (a take-over elsewhere, on ground) is no
+        place along it: the reference then follows the line. Held against the walks that came back
+        to the cable, it kept outdoor seed 72 at the ground 60 px off for 50 ms (1.75 -> 3.26 deg).
         """
         if self._last_seen is None:
             return False
@@ -265,6 +268,9 @@ class CableEstimator:
         ahead = line.along_at(float(end[0]), float(end[1])) - line.along_at(*self._last_seen)
         if ahead >= 0.0:
             return ahead > self._reach_px(t_now_us)
+        reach = self._reach_px(t_now_us)
+        if abs(line.across_at(*self._last_seen)) > reach:
+            return False  # the reference is not on this line (a take-over elsewhere): it follows the line
         moved = est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
         return -ahead > FALL_BACK_RATIO * est.line_support_px + moved
 

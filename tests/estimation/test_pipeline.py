@@ -7,6 +7,7 @@ import pytest
 
 from cableflight.config import Config
 from cableflight.estimation.attitude import AttitudeTrack
+from cableflight.estimation.line import CableLine
 from cableflight.estimation.offline import EstimateTable, estimate_recording, iter_updates
 from cableflight.estimation.pipeline import CableEstimator
 from cableflight.estimation.reference import reference_estimator
@@ -188,3 +189,16 @@ def test_a_quiet_load_end_is_held_once_the_track_has_lasted_most_of_the_bezier_h
     assert all(v == pytest.approx(150.0, abs=3.0) for v in seen[-3:])
     seen = _run(CableEstimator(config), [150] * 60 + [180] * 8, np.random.default_rng(1))
     assert all(v == pytest.approx(180.0, abs=3.0) for v in seen[-3:])
+
+
+def test_an_end_last_seen_off_the_line_does_not_hold_the_reference_back() -> None:
+    # The end last seen (a take-over elsewhere, 90 px to the side) is no place along this line: an end
+    # short of its projection is a different cable position, not a fall back, and becomes the reference.
+    # On the line, the same shortfall (30 px in 5 ms) is a fall back.
+    est = CableEstimator(Config.model_validate({}))
+    line = CableLine(np.array([173.0, 260.0]), np.array([0.0, -1.0]))
+    est._last_seen, est._last_seen_us = (173.0, 120.0), 1_000_000
+    end_short = np.array([173.0, 150.0])
+    assert est._moved_too_far(end_short, line, 1_005_000)
+    est._last_seen = (263.0, 120.0)
+    assert not est._moved_too_far(end_short, line, 1_005_000)
