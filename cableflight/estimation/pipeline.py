@@ -264,11 +264,10 @@ class CableEstimator:
         """
         if self._last_seen is None:
             return False
-        est = self.config.estimator
+        est, reach = self.config.estimator, self._reach_px(t_now_us)
         ahead = line.along_at(float(end[0]), float(end[1])) - line.along_at(*self._last_seen)
         if ahead >= 0.0:
-            return ahead > self._reach_px(t_now_us)
-        reach = self._reach_px(t_now_us)
+            return ahead > reach
         if abs(line.across_at(*self._last_seen)) > reach:
             return False  # the reference is not on this line (a take-over elsewhere): it follows the line
         moved = est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
