@@ -43,6 +43,9 @@ FURTHER_GAIN_RATIO = 2.5
 # A line this many times larger than the one near the prediction, carrying it on past its end, is the
 # cable's lower part (the one near the prediction its near part).
 CARRY_ON_RATIO = 1.5
+# The fallback through all voxels compares the band with the bands beside it within this share of the gate
+# of the predicted end.
+TRACK_NEAR_GATE_RATIO = 0.75
 
 
 @dataclass(frozen=True, slots=True)
@@ -222,15 +225,25 @@ def track_cable(
     At the turning points of a swing the cable nearly stops and its leading (OFF) and trailing (ON)
     edges no longer share voxels, so the polarity filter leaves almost nothing; the cable's events are
     still there. Inside a band around the last line, voxels with at least two events are taken as the
-    cable, but only if the band stands out from its surroundings (a parallel band beside it holds few
-    voxels), so a busy textured ground never passes for the cable.
+    cable, but only if the band stands out from its surroundings where the load is expected: within
+    TRACK_NEAR_GATE_RATIO x gate_px of the predicted end it holds at least as many as the two parallel
+    bands beside it together, so a busy textured ground never passes for the cable.
+
+    The test was over the whole line, against half as many beside it: outdoors the cable's part near
+    the camera crosses ground as busy as itself, and the fallback refused the band in most quiet
+    windows (the outdoor detection failures, seeds 17, 24, 30, 36, 54, 62 and 84 at 94.0-96.9 %: the
+    band 20-300 voxels, beside it 0.6-2.5 times as many). Near the load the band still stands out.
     """
     band = settings.line_support_px
     busy = cloud.count >= 2
     across = previous.across(cloud.u, cloud.v)
     inside = busy & (np.abs(across) <= band)
+    if int(inside.sum()) < settings.min_cluster_size:
+        return None
     beside = busy & (np.abs(np.abs(across) - 4 * band) <= band)
-    if int(inside.sum()) < settings.min_cluster_size or 2 * int(beside.sum()) > int(inside.sum()):
+    reach = TRACK_NEAR_GATE_RATIO * settings.gate_px
+    near = np.hypot(cloud.u - predicted_uv[0], cloud.v - predicted_uv[1]) <= reach
+    if int((beside & near).sum()) > int((inside & near).sum()):
         return None
     idx = np.flatnonzero(inside)
     line = fit_line_through(attach_h, cloud.u[idx], cloud.v[idx], cloud.count[idx])

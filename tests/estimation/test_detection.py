@@ -15,6 +15,7 @@ from cableflight.estimation.detection import (
     _lower_end,
     _taking_over,
     select_cable,
+    track_cable,
 )
 from cableflight.estimation.line import CableLine, fit_line_through, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
@@ -246,3 +247,29 @@ def test_a_larger_line_carrying_the_near_part_on_past_its_end_is_the_cable() -> 
     # As large but on another line (22 px from the near part's end): another line, not this cable.
     found = _select([NEAR_PART, _through_attach(np.arange(60.0, 141.0), 0.05)], (173.0, 188.0))
     np.testing.assert_allclose(found.end, [173.0, 190.0], atol=1e-6)
+
+
+def _grid(u0: float, u1: float, v0: float, v1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ground texture: a centroid every 2 px over a rectangle."""
+    uu, vv = np.meshgrid(np.arange(u0, u1, 2.0), np.arange(v0, v1, 2.0))
+    return uu.ravel(), vv.ravel()
+
+
+def test_the_fallback_follows_the_band_that_stands_out_near_the_load_and_not_busy_ground() -> None:
+    # No mixed-polarity cluster: track_cable looks at every busy voxel (2 events each here) around the
+    # last line (u = 173, through the attachment point's image), with the predicted end at v = 102.
+    previous = fit_line_through(ATTACH_H, *NEAR_PART, np.ones(NEAR_PART[0].size))
+    cable = _through_attach(np.arange(100.0, 251.0, 2.0))
+    predicted = (173.0, 102.0)
+    cloud, _ = _cloud([cable])
+    found = track_cable(cloud, previous, predicted, SETTINGS, ATTACH_H)
+    assert found is not None and found.members.size == cable[0].size
+    np.testing.assert_allclose(found.end, predicted, atol=1e-6)  # the end is the prediction, on the line
+    # Busy ground all over: the band does not stand out from the bands beside it.
+    cloud, _ = _cloud([cable, _grid(121.0, 230.0, 90.0, 250.0)])
+    assert track_cable(cloud, previous, predicted, SETTINGS, ATTACH_H) is None
+    # Busy ground only near the camera (v 180-250): near the load the band stands out, and is followed.
+    cloud, _ = _cloud([cable, _grid(121.0, 230.0, 180.0, 250.0)])
+    found = track_cable(cloud, previous, predicted, SETTINGS, ATTACH_H)
+    assert found is not None
+    np.testing.assert_allclose(found.end, predicted, atol=1.0)  # ground in the band tilts the line a little
