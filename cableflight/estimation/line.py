@@ -69,22 +69,17 @@ def fit_line_through(attach_h: FloatArray, u: FloatArray, v: FloatArray, weight:
         return CableLine(centre, d, math.sqrt(float(weight @ (across * across)) / total))
     a0, a1 = float(attach_h[0] / attach_h[2]), float(attach_h[1] / attach_h[2])
     du, dv = u - a0, v - a1
-    c, s, rms = _principal_axis(du, dv, weight, total)
-    # Orient d from a towards the points; then towards the load means back towards a when A is behind.
-    if (c * float(weight @ du) + s * float(weight @ dv) < 0) != (attach_h[2] < 0):
-        c, s = -c, -s
-    return CableLine(np.array([a0, a1]), np.array([c, s]), rms)
-
-
-def _principal_axis(du: FloatArray, dv: FloatArray, weight: FloatArray, total: float) -> tuple[float, float, float]:
-    """Direction (cos, sin) of the principal axis of the weighted second moments about the origin of
-    (du, dv), and the weighted RMS distance from it."""
     wdu, wdv = weight * du, weight * dv
     suu, svv, suv = float(wdu @ du), float(wdv @ dv), float(wdu @ dv)
     angle = 0.5 * math.atan2(2.0 * suv, suu - svv)
+    c, s = math.cos(angle), math.sin(angle)
     # The smaller eigenvalue of the second-moment matrix is the weighted sum of squared distances.
     smallest = 0.5 * (suu + svv) - math.hypot(0.5 * (suu - svv), suv)
-    return math.cos(angle), math.sin(angle), math.sqrt(max(smallest, 0.0) / total)
+    rms = math.sqrt(max(smallest, 0.0) / total)
+    # Orient d from a towards the points; then towards the load means back towards a when A is behind.
+    if (c * float(wdu.sum()) + s * float(wdv.sum()) < 0) != (attach_h[2] < 0):
+        c, s = -c, -s
+    return CableLine(np.array([a0, a1]), np.array([c, s]), rms)
 
 
 def lower_end(along: FloatArray, start: float, max_gap_px: float) -> float:

@@ -44,4 +44,3 @@ def test_lower_end_stops_at_a_gap() -> None:
     assert lower_end(line.along(u, v), start=20.0, max_gap_px=25.0) == pytest.approx(44.0)
     assert lower_end(line.along(u, v), start=20.0, max_gap_px=10.0) == pytest.approx(20.0)
     assert lower_end(line.along(u, v), start=95.0, max_gap_px=25.0) == pytest.approx(95.0)
-
