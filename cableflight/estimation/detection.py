@@ -241,15 +241,15 @@ def track_cable(
     if int(inside.sum()) < settings.min_cluster_size:
         return None
     beside = busy & (np.abs(np.abs(across) - 4 * band) <= band)
-    reach = TRACK_NEAR_GATE_RATIO * settings.gate_px
-    near = np.hypot(cloud.u - predicted_uv[0], cloud.v - predicted_uv[1]) <= reach
+    distance = np.hypot(cloud.u - predicted_uv[0], cloud.v - predicted_uv[1])
+    near = distance <= TRACK_NEAR_GATE_RATIO * settings.gate_px
     if int((beside & near).sum()) > int((inside & near).sum()):
         return None
     idx = np.flatnonzero(inside)
-    line = fit_line_through(attach_h, cloud.u[idx], cloud.v[idx], cloud.count[idx])
-    u, v = cloud.u[idx], cloud.v[idx]
-    if not (np.hypot(u - predicted_uv[0], v - predicted_uv[1]) <= settings.gate_px).any():
+    if not (distance[idx] <= settings.gate_px).any():
         return None
+    u, v = cloud.u[idx], cloud.v[idx]
+    line = fit_line_through(attach_h, u, v, cloud.count[idx])
     # Without the polarity filter the load's own silhouette is in the band too, so the end along the line
     # is not measured here: the line is, and the end is the prediction moved onto it.
     s_end = line.along_at(*predicted_uv)
