@@ -236,10 +236,13 @@ class CableEstimator:
         return HeldEnd(self._last_seen, self._reach_px(t_now_us))
 
     def _reach_px(self, t_now_us: int) -> float:
-        """How far from the end last seen the end may now be seen: what it can have moved since (Eq. 8's
-        speed bound), plus the short gap."""
-        est = self.config.estimator
-        return est.line_short_gap_px + est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
+        """How far from the end last seen the end may now be seen: what it can have moved since, plus
+        the short gap."""
+        return self.config.estimator.line_short_gap_px + self._moved_px(t_now_us)
+
+    def _moved_px(self, t_now_us: int) -> float:
+        """How far the end can have moved since it was last seen (Eq. 8's speed bound)."""
+        return self.config.estimator.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
 
     def _moved_too_far(self, end: FloatArray, line: CableLine, t_now_us: int) -> bool:
         """The end lies further from the end last seen, along the line, than the load can have moved:
@@ -264,14 +267,13 @@ class CableEstimator:
         """
         if self._last_seen is None:
             return False
-        est, reach = self.config.estimator, self._reach_px(t_now_us)
+        reach = self._reach_px(t_now_us)
         ahead = line.along_at(float(end[0]), float(end[1])) - line.along_at(*self._last_seen)
         if ahead >= 0.0:
             return ahead > reach
         if abs(line.across_at(*self._last_seen)) > reach:
             return False  # the reference is not on this line (a take-over elsewhere): it follows the line
-        moved = est.max_speed_px_s * (t_now_us - self._last_seen_us) / 1e6
-        return -ahead > FALL_BACK_RATIO * est.line_support_px + moved
+        return -ahead > FALL_BACK_RATIO * self.config.estimator.line_support_px + self._moved_px(t_now_us)
 
     def _load_centre(self, end: FloatArray, line: CableLine) -> tuple[float, float]:
         """The seen end, undistorted, stepped back along the line by the image radius of the load whose
