@@ -6,7 +6,11 @@ voxel returns to exactly zero. Per update the work is proportional to the events
 not to the whole window, which is what makes this faster than rebuilding the grid (see reference.py).
 
 Voxels are aligned to absolute time bins of voxel_ms (not to the oldest event as PCL's VoxelGrid does),
-so a voxel keeps its identity while the window slides.
+so a voxel keeps its identity while the window slides. A bin is open at its start and closed at its end,
+(b T, (b + 1) T], as the window and the updates are: with updates on a multiple of voxel_ms, each
+update's events then fill one bin and the window holds whole bins. Closed at the start, 9 in 10 updates
+spilled their events at exactly t_now (2-3 of 9000 outdoors) into a bin of their own, which cost a
+plane of sums in and out of the window like a full one.
 """
 
 from __future__ import annotations
@@ -53,6 +57,16 @@ class VoxelGridSpec:
         """Voxels in one time bin: the cells of the sensor."""
         return self.grid_u * self.grid_v
 
+    def time_bin(self, t_us: IntArray) -> IntArray:
+        """The time bin (b T, (b + 1) T] of each event time."""
+        out: IntArray = (t_us - 1) // self.voxel_us
+        return out
+
+    def bin_start_us(self, time_bin: IntArray) -> IntArray:
+        """The first microsecond of each time bin."""
+        out: IntArray = time_bin * self.voxel_us + 1
+        return out
+
     @property
     def slots(self) -> int:
         """Time bins kept: every bin the window can touch, plus one being filled."""
@@ -83,7 +97,7 @@ class VoxelCloud:
 def voxelize(spec: VoxelGridSpec, events: EventArray) -> VoxelCloud:
     """Downsample events to voxel centroids from scratch (the reference path; PCL's VoxelGrid idea)."""
     t = events["t"].astype(np.int64)
-    bins = t // spec.voxel_us
+    bins = spec.time_bin(t)
     gu = events["x"].astype(np.int64) // spec.voxel_u
     gv = events["y"].astype(np.int64) // spec.voxel_v
     key = (bins * spec.grid_u + gu) * spec.grid_v + gv
@@ -182,7 +196,7 @@ class VoxelWindow:
         slot, rest = np.divmod(idx, self.plane)
         cell_u, cell_v = np.divmod(rest, self.spec.grid_v)
         cell_t = self._slot_bin[slot]
-        t_us = cell_t * float(self.spec.voxel_us) + s[_DT] / cnt
+        t_us = self.spec.bin_start_us(cell_t) + s[_DT] / cnt
         return VoxelCloud(
             s[_X] / cnt, s[_Y] / cnt, t_us, s[_ON] / cnt, cnt, cell_u.astype(np.int64), cell_v.astype(np.int64), cell_t
         )
@@ -221,9 +235,9 @@ class _Chunk:
         self.plane = spec.plane
         # t is sorted, so the events of each time bin are a slice, found by bisection: no per-event
         # division, and each bin is summed into its own plane.
-        first, last = int(t[0]) // spec.voxel_us, int(t[-1]) // spec.voxel_us
+        first, last = (int(b) for b in spec.time_bin(t[[0, -1]]))
         self.first_bin, self.bins = first, last - first + 1
-        self.start_us = (first + np.arange(self.bins, dtype=np.int64)) * spec.voxel_us
+        self.start_us = spec.bin_start_us(first + np.arange(self.bins, dtype=np.int64))
         inner = np.searchsorted(t, self.start_us[1:], side="left")
         self.bounds = np.concatenate([[0], inner, [t.shape[0]]])
         # In the events' uint16 while the plane's cell numbers fit it: integer division of uint16 is

@@ -46,6 +46,19 @@ def test_events_leave_the_window_exactly() -> None:
     assert len(window) == 0 and len(window.all_voxels()) == 0
 
 
+def test_time_bins_close_at_their_end_as_updates_do() -> None:
+    # 10 ms bins are (0, 10 ms], (10 ms, 20 ms]: an update at 10 ms takes the event at exactly 10 ms into
+    # the bin of the events before it, so its events fill one bin.
+    events = make_events([1, 10_000, 10_001], [1, 2, 3], [1, 1, 1], [1, 0, 1])
+    window = VoxelWindow(SPEC)
+    window.advance(events[:2], 10_000)
+    cloud = window.all_voxels()
+    assert len(cloud) == 1 and cloud.count[0] == 2 and cloud.t_us[0] == 5000.5
+    window.advance(events[2:], 20_000)
+    np.testing.assert_array_equal(np.sort(window.all_voxels().cell_t), [0, 1])
+    np.testing.assert_array_equal(voxelize(SPEC, events).cell_t, [0, 1])
+
+
 def _stream(seed: int, n: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     t = np.sort(rng.integers(0, 200_000, n))
