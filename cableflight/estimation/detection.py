@@ -44,8 +44,9 @@ FURTHER_GAIN_RATIO = 2.5
 # cable's lower part (the one near the prediction its near part).
 CARRY_ON_RATIO = 1.5
 # The fallback through all voxels compares the band with the bands beside it within this share of the gate
-# of the predicted end.
+# of the predicted end, and takes it when it holds at least TRACK_STANDS_OUT_RATIO times their mean.
 TRACK_NEAR_GATE_RATIO = 0.75
+TRACK_STANDS_OUT_RATIO = 1.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -226,13 +227,19 @@ def track_cable(
     edges no longer share voxels, so the polarity filter leaves almost nothing; the cable's events are
     still there. Inside a band around the last line, voxels with at least two events are taken as the
     cable, but only if the band stands out from its surroundings where the load is expected: within
-    TRACK_NEAR_GATE_RATIO x gate_px of the predicted end it holds at least as many as the two parallel
-    bands beside it together, so a busy textured ground never passes for the cable.
+    TRACK_NEAR_GATE_RATIO x gate_px of the predicted end it holds at least TRACK_STANDS_OUT_RATIO times
+    the mean of the two parallel bands beside it, so a busy textured ground never passes for the cable.
 
     The test was over the whole line, against half as many beside it: outdoors the cable's part near
     the camera crosses ground as busy as itself, and the fallback refused the band in most quiet
     windows (the outdoor detection failures, seeds 17, 24, 30, 36, 54, 62 and 84 at 94.0-96.9 %: the
     band 20-300 voxels, beside it 0.6-2.5 times as many). Near the load the band still stands out.
+    Twice the bands' mean (as many as both together) still refused most quiet windows where the
+    detection rate fell short (outdoor seeds 97, 111, 115 and 132; seed 115 at 0.15-0.20 s: near the
+    end 12-58 busy voxels in the band against 8-37 in each band beside it); with 1.5 times, seeds 1-132
+    gain 97, 111 and 132 on detection (95.8 -> 97.4, 96.5 -> 97.1, 96.9 -> 97.2 %), theta_L within 0.06 deg but seed 17
+    (2.45 -> 2.61). 1.25 times cost seed 97 0.6 deg (1.71 -> 2.29). Busy ground (the band 1.2 times
+    its neighbours' mean, or less) is still refused.
     """
     band = settings.line_support_px
     busy = cloud.count >= 2
@@ -243,7 +250,7 @@ def track_cable(
     beside = busy & (np.abs(np.abs(across) - 4 * band) <= band)
     distance = np.hypot(cloud.u - predicted_uv[0], cloud.v - predicted_uv[1])
     near = distance <= TRACK_NEAR_GATE_RATIO * settings.gate_px
-    if int((beside & near).sum()) > int((inside & near).sum()):
+    if TRACK_STANDS_OUT_RATIO * 0.5 * int((beside & near).sum()) > int((inside & near).sum()):
         return None
     idx = np.flatnonzero(inside)
     if not (distance[idx] <= settings.gate_px).any():

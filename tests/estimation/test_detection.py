@@ -273,3 +273,23 @@ def test_the_fallback_follows_the_band_that_stands_out_near_the_load_and_not_bus
     found = track_cable(cloud, previous, predicted, SETTINGS, ATTACH_H)
     assert found is not None
     np.testing.assert_allclose(found.end, predicted, atol=1.0)  # ground in the band tilts the line a little
+
+
+def test_the_fallback_takes_a_band_half_again_as_busy_as_the_bands_beside_it() -> None:
+    # The cable (a centroid every 2 px, u = 173) and ground lines 16 px to either side of it, in the
+    # bands beside it. Near the predicted end (v = 102) the cable's band holds 17 busy voxels.
+    previous = fit_line_through(ATTACH_H, *NEAR_PART, np.ones(NEAR_PART[0].size))
+    cable = _through_attach(np.arange(100.0, 251.0, 2.0))
+    predicted = (173.0, 102.0)
+
+    def beside(step: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        v = np.arange(100.0, 251.0, step)
+        return [(np.full(v.size, 157.0), v), (np.full(v.size, 189.0), v)]
+
+    # Every 3 px beside: 10 near the end on each side, the band 1.7 times their mean.
+    cloud, _ = _cloud([cable, *beside(3.0)])
+    found = track_cable(cloud, previous, predicted, SETTINGS, ATTACH_H)
+    assert found is not None and found.members.size == cable[0].size
+    # Every 2 px beside: 14 on each side, the band 1.2 times their mean: ground as busy as the cable.
+    cloud, _ = _cloud([cable, *beside(2.0)])
+    assert track_cable(cloud, previous, predicted, SETTINGS, ATTACH_H) is None
