@@ -2,7 +2,8 @@
 
 A cluster is the cable when it lies on a line through the projected attachment point (line.py) and its
 lower end is within the gate of where the cable was predicted; a line far larger than anything else may
-re-acquire it elsewhere, unless the end near the prediction lies on it. At the swing's turning points,
+re-acquire it elsewhere, unless the end near the prediction lies on it (and, while something is still
+found near the prediction, only once seen there for confirm_updates updates in a row). At the swing's turning points,
 when the polarity filter leaves too little, track_cable follows the cable through all voxels near its
 last line, and when only the load's end has gone quiet (a walk, or a larger line taking over, ending
 short of it), the end is held where it was last seen (a HeldEnd from the caller). Outdoors the long
@@ -15,7 +16,7 @@ when the track is on the near part). Pure functions of the voxel cloud.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -24,7 +25,7 @@ from cableflight.config import EstimatorConfig
 from cableflight.estimation.line import CableLine, fit_line_through, lower_end, lower_ends
 from cableflight.estimation.voxels import VoxelCloud
 
-__all__ = ["CableDetection", "HeldEnd", "near_prediction", "select_cable", "track_cable"]
+__all__ = ["CableDetection", "HeldEnd", "TakeOverVotes", "near_prediction", "select_cable", "track_cable"]
 
 FloatArray = npt.NDArray[np.float64]
 # A line this many times larger than every other cluster may re-acquire the cable away from its prediction.
@@ -60,6 +61,41 @@ class CableDetection:
     members_along: FloatArray  # the members' coordinates along the line
     end_along: float  # the end's
     held: bool = False  # the end was not seen but held where the cable's load end went quiet
+    contested: TakeOverVotes | None = None  # a far larger line elsewhere, not (yet) taken over
+
+
+@dataclass(frozen=True, slots=True)
+class TakeOverVotes:
+    """A far larger line away from the prediction, while something is still found near it: where the
+    line's end was, and in how many updates in a row it has been seen there (the caller keeps it).
+
+    A far larger line elsewhere takes over from a detection near the prediction only once seen
+    there confirm_updates updates in a row (as a new track is confirmed), where it took over at once.
+
+    A far larger line means the prediction itself may have gone astray, unless the end near it lies on
+    that line (the same cable, its load end cut off by a quiet stretch). Compared with the truth over
+    outdoor seeds 1-100, such take-overs were mostly wrong: of 291 updates where one moved the end
+    beyond the gate, 68 came nearer the true end; of those that were the first of their run, 33 of 191
+    (the cable's near part, or ground texture, outweighing a quiet load end for an update or two), of
+    the third and later ones 20 of 44. When nothing is found near the prediction the take-over stays
+    immediate: 69 of 84 of those came nearer. Seeds 1-132: both bounds 115 -> 117 (84: 4.77 -> 1.55,
+    72: 3.15 -> 1.75, 55's theta_L 5.17 -> 1.33; 7: 2.26 -> 5.05, 98: 1.40 -> 1.99); 2 updates gave 117,
+    4 gave 115. Held-out seeds 133-156: 16 -> 17 of 24 (133: 6.17 -> 2.69; 154: 2.15 -> 4.76).
+    Once confirmed the votes count on while the line lasts: the prediction lags the first take-over by
+    several updates, and votes started again after it gave the line near the old prediction back for
+    two more (seeds 1-156: 132 of 156 on both bounds, against 134).
+    """
+
+    uv: tuple[float, float]
+    count: int
+
+    @staticmethod
+    def after(previous: TakeOverVotes | None, end: FloatArray, gate_px: float) -> TakeOverVotes:
+        """The votes once the line is seen with this end: one more if within the gate of where it was."""
+        uv = (float(end[0]), float(end[1]))
+        if previous is not None and near_prediction(end, previous.uv, gate_px):
+            return TakeOverVotes(uv, previous.count + 1)
+        return TakeOverVotes(uv, 1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,6 +321,7 @@ def select_cable(
     width: int,
     height: int,
     held: HeldEnd | None = None,
+    votes: TakeOverVotes | None = None,
 ) -> CableDetection | None:
     """The cable: grown from the largest cluster that lies on a line through the attachment point and
     whose lower end lies within the gate of the prediction.
@@ -292,7 +329,9 @@ def select_cable(
     Without a prediction (start, or the cable lost for long), the gate is open. This is the paper's
     "checks between consecutive clusters": a similar-looking object on the ground may be larger for a
     moment, but it is not where the cable was a few milliseconds ago. Given `held` (where an established
-    track last saw the end), a line whose load end has gone quiet keeps its end there.
+    track last saw the end), a line whose load end has gone quiet keeps its end there. `votes` is the
+    previous update's `contested` (see TakeOverVotes): a far larger line elsewhere takes over from a
+    detection near the prediction once seen there for confirm_updates updates in a row.
     """
     if labels.size == 0:
         return None
@@ -309,14 +348,16 @@ def select_cable(
         if largest is None:
             largest = found
         if near_prediction(found.end, predicted_uv, settings.gate_px):
-            # A far larger line elsewhere means the prediction itself went astray: take that one, unless
-            # this end lies on it (the same cable, its load end cut off by a quiet stretch).
+            chosen, contested = found, None
             if largest.members.size > DOMINANT_RATIO * found.members.size and not _on_line(found, largest, settings):
-                return _taking_over(largest, held)
+                contested = TakeOverVotes.after(votes, largest.end, settings.gate_px)
+                if contested.count >= settings.confirm_updates:
+                    return replace(_taking_over(largest, held), contested=contested)
             if largest is not found and _carries_on(found, largest, settings):
-                return largest
-            further = _further_along(w, found)
-            return found if further is None else further
+                chosen = largest
+            elif (further := _further_along(w, found)) is not None:
+                chosen = further
+            return chosen if contested is None else replace(chosen, contested=contested)
     if largest is not None and _dominant(w, largest):
         return _taking_over(largest, held)
     return None

@@ -17,7 +17,14 @@ from cableflight.config import Config
 from cableflight.estimation.bezier import BezierSettings, BezierSmoother
 from cableflight.estimation.camera import CableGeometry
 from cableflight.estimation.clustering import ClusterMetric, GridClusterer
-from cableflight.estimation.detection import CableDetection, HeldEnd, near_prediction, select_cable, track_cable
+from cableflight.estimation.detection import (
+    CableDetection,
+    HeldEnd,
+    TakeOverVotes,
+    near_prediction,
+    select_cable,
+    track_cable,
+)
 from cableflight.estimation.history import DetectionHistory
 from cableflight.estimation.line import CableLine
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec, VoxelWindow
@@ -142,6 +149,7 @@ class CableEstimator:
         self._last_seen_us = 0
         self._line: CableLine | None = None
         self._tentative: list[tuple[float, float]] = []
+        self._votes: TakeOverVotes | None = None  # a far larger line elsewhere, seen in updates in a row
         self._track_length = 0  # detections since the track was last (re)acquired
         self.last_measurement: CableMeasurement | None = None
 
@@ -183,8 +191,9 @@ class CableEstimator:
         predicted = self._prediction()
         found = select_cable(
             cloud, labels, self.config.estimator, self._attach_h, predicted, self.spec.width, self.spec.height,
-            self._held_end(t_now_us) if predicted is not None else None,
+            self._held_end(t_now_us) if predicted is not None else None, self._votes,
         )
+        self._votes = found.contested if found is not None else None
         tracked = found is not None and found.held
         if found is None and self._line is not None and predicted is not None:
             # A cable that has stopped (a turning point, a still hover) is where it was last seen. The Bezier's

@@ -11,6 +11,7 @@ from cableflight.config import EstimatorConfig
 from cableflight.estimation.detection import (
     CableDetection,
     HeldEnd,
+    TakeOverVotes,
     _dense_end,
     _lower_end,
     _taking_over,
@@ -102,6 +103,31 @@ def test_a_far_larger_line_elsewhere_still_takes_over_from_the_prediction() -> N
     cable, stray = _through_attach(np.arange(120.0, 251.0, 2.0)), _through_attach(np.arange(100.0, 113.0, 2.0), 0.087)
     found = _select([cable, stray], (float(stray[0][0]), 103.0))
     np.testing.assert_allclose(found.end, [173.0, 120.0], atol=1e-6)
+
+
+def test_a_far_larger_line_takes_over_from_a_line_near_the_prediction_once_seen_for_confirm_updates() -> None:
+    # Near the prediction a small line (7 centroids, 30 px across at v = 100); 75 px away a line six
+    # times larger (v 170-250), its end outside the gate, on another line: the prediction may have gone
+    # astray, or the larger line may outweigh a quiet load end for an update or two.
+    cable, stray = _through_attach(np.arange(170.0, 251.0, 2.0)), _through_attach(np.arange(100.0, 113.0, 2.0), 0.087)
+    cloud, labels = _cloud([cable, stray])
+    predicted = (float(stray[0][0]), 101.0)
+    votes = None
+    for seen in range(1, SETTINGS.confirm_updates):
+        found = select_cable(cloud, labels, SETTINGS, ATTACH_H, predicted, 346, 260, None, votes)
+        assert found is not None and found.contested is not None
+        np.testing.assert_allclose(found.end, [stray[0][0], 100.0], atol=1e-6)  # the line near the prediction
+        assert found.contested.count == seen and found.contested.uv == pytest.approx((173.0, 170.0))
+        votes = found.contested
+    for seen in range(SETTINGS.confirm_updates, SETTINGS.confirm_updates + 2):
+        found = select_cable(cloud, labels, SETTINGS, ATTACH_H, predicted, 346, 260, None, votes)
+        assert found is not None and found.contested is not None and found.contested.count == seen
+        np.testing.assert_allclose(found.end, [173.0, 170.0], atol=1e-6)  # seen there long enough: taken over
+        votes = found.contested  # and taken over while it lasts, the prediction still where it was
+    # Votes for a line elsewhere (beyond the gate of where it is now) start again from one.
+    elsewhere = TakeOverVotes((173.0, 60.0), SETTINGS.confirm_updates - 1)
+    found = select_cable(cloud, labels, SETTINGS, ATTACH_H, predicted, 346, 260, None, elsewhere)
+    assert found is not None and found.contested is not None and found.contested.count == 1
 
 
 NEAR_PART = _through_attach(np.arange(190.0, 251.0, 2.0))  # the cable near the camera, v 190-250
