@@ -3,9 +3,9 @@
 A cluster is the cable when it lies on a line through the projected attachment point (line.py) and its
 lower end is within the gate of where the cable was predicted; a line far larger than anything else may
 re-acquire it elsewhere, unless the end near the prediction lies on it (and, while something is still
-found near the prediction, only once seen there for confirm_updates updates in a row). At the swing's turning points,
-when the polarity filter leaves too little, track_cable follows the cable through all voxels near its
-last line, and when only the load's end has gone quiet (a walk, or a larger line taking over, ending
+found near the prediction, only once seen there for confirm_updates updates in a row). At the swing's
+turning points, when the polarity filter leaves too little, track_cable follows the cable through all
+voxels near its last line, and when only the load's end has gone quiet (a walk, or a larger line taking over, ending
 short of it), the end is held where it was last seen (a HeldEnd from the caller). Outdoors the long
 cable, seen from above, foreshortens into a dense knot at the load: a sparse tail past that knot is
 ground and is cut off; a compact cluster just beyond a short end, nearer where the end is expected,
@@ -69,16 +69,14 @@ class TakeOverVotes:
     """A far larger line away from the prediction, while something is still found near it: where the
     line's end was, and in how many updates in a row it has been seen there (the caller keeps it).
 
-    A far larger line elsewhere takes over from a detection near the prediction only once seen
-    there confirm_updates updates in a row (as a new track is confirmed), where it took over at once.
-
-    A far larger line means the prediction itself may have gone astray, unless the end near it lies on
-    that line (the same cable, its load end cut off by a quiet stretch). Compared with the truth over
-    outdoor seeds 1-100, such take-overs were mostly wrong: of 291 updates where one moved the end
-    beyond the gate, 68 came nearer the true end; of those that were the first of their run, 33 of 191
-    (the cable's near part, or ground texture, outweighing a quiet load end for an update or two), of
-    the third and later ones 20 of 44. When nothing is found near the prediction the take-over stays
-    immediate: 69 of 84 of those came nearer. Seeds 1-132: both bounds 115 -> 117 (84: 4.77 -> 1.55,
+    Such a line may mean the prediction itself has gone astray (unless the end near the prediction lies
+    on it: the same cable, its load end cut off by a quiet stretch). It took over at once; now only once
+    seen in the same place for confirm_updates updates in a row, as a new track is confirmed. Compared
+    with the truth over outdoor seeds 1-100, such take-overs were mostly wrong: of 291 updates where
+    one moved the end beyond the gate, 68 came nearer the true end; of those that were the first of
+    their run, 33 of 191 (the cable's near part, or ground texture, outweighing a quiet load end for an
+    update or two), of the third and later ones 20 of 44. When nothing is found near the prediction the
+    take-over stays immediate: 69 of 84 of those came nearer. Seeds 1-132: both bounds 115 -> 117 (84: 4.77 -> 1.55,
     72: 3.15 -> 1.75, 55's theta_L 5.17 -> 1.33; 7: 2.26 -> 5.05, 98: 1.40 -> 1.99); 2 updates gave 117,
     4 gave 115. Held-out seeds 133-156: 16 -> 17 of 24 (133: 6.17 -> 2.69; 154: 2.15 -> 4.76).
     Once confirmed the votes count on while the line lasts: the prediction lags the first take-over by
@@ -273,9 +271,9 @@ def track_cable(
     Twice the bands' mean (as many as both together) still refused most quiet windows where the
     detection rate fell short (outdoor seeds 97, 111, 115 and 132; seed 115 at 0.15-0.20 s: near the
     end 12-58 busy voxels in the band against 8-37 in each band beside it); with 1.5 times, seeds 1-132
-    gain 97, 111 and 132 on detection (95.8 -> 97.4, 96.5 -> 97.1, 96.9 -> 97.2 %), theta_L within 0.06 deg but seed 17
-    (2.45 -> 2.61). 1.25 times cost seed 97 0.6 deg (1.71 -> 2.29). Busy ground (the band 1.2 times
-    its neighbours' mean, or less) is still refused.
+    gain 97, 111 and 132 on detection (95.8 -> 97.4, 96.5 -> 97.1, 96.9 -> 97.2 %), theta_L within
+    0.06 deg but seed 17 (2.45 -> 2.61). 1.25 times cost seed 97 0.6 deg (1.71 -> 2.29). Busy ground
+    (the band 1.2 times its neighbours' mean, or less) is still refused.
     """
     band = settings.line_support_px
     busy = cloud.count >= 2
