@@ -5,12 +5,13 @@ lower end is within the gate of where the cable was predicted; a line far larger
 re-acquire it elsewhere, unless the end near the prediction lies on it (and, while something is still
 found near the prediction, only once seen there for confirm_updates updates in a row). At the swing's
 turning points, when the polarity filter leaves too little, track_cable follows the cable through all
-voxels near its last line, and when only the load's end has gone quiet (a walk, or a larger line taking over, ending
-short of it), the end is held where it was last seen (a HeldEnd from the caller). Outdoors the long
-cable, seen from above, foreshortens into a dense knot at the load: a sparse tail past that knot is
-ground and is cut off; a compact cluster just beyond a short end, nearer where the end is expected,
-carries the end on, and so does a larger line that carries the line on past its end (the lower part,
-when the track is on the near part). Pure functions of the voxel cloud.
+voxels near its last line, and when only the load's end has gone quiet (a walk, or a larger line taking
+over, ending short of it), the end is held where it was last seen (a HeldEnd from the caller).
+Outdoors the long cable, seen from above, foreshortens into a dense knot at the load: a sparse tail
+past that knot is ground and is cut off; a compact cluster just beyond a short end, nearer where the
+end is expected, carries the end on, and so does a larger line that carries the line on past its end
+(the lower part, when the track is on the near part). Pure functions of the voxel cloud and what the
+caller keeps between updates (the end last seen, the votes for a take-over).
 """
 
 from __future__ import annotations
@@ -76,9 +77,10 @@ class TakeOverVotes:
     one moved the end beyond the gate, 68 came nearer the true end; of those that were the first of
     their run, 33 of 191 (the cable's near part, or ground texture, outweighing a quiet load end for an
     update or two), of the third and later ones 20 of 44. When nothing is found near the prediction the
-    take-over stays immediate: 69 of 84 of those came nearer. Seeds 1-132: both bounds 115 -> 117 (84: 4.77 -> 1.55,
-    72: 3.15 -> 1.75, 55's theta_L 5.17 -> 1.33; 7: 2.26 -> 5.05, 98: 1.40 -> 1.99); 2 updates gave 117,
-    4 gave 115. Held-out seeds 133-156: 16 -> 17 of 24 (133: 6.17 -> 2.69; 154: 2.15 -> 4.76).
+    take-over stays immediate: 69 of 84 of those came nearer. Seeds 1-132: both bounds 115 -> 117
+    (84: 4.77 -> 1.55, 72: 3.15 -> 1.75, 55's theta_L 5.17 -> 1.33; 7: 2.26 -> 5.05, 98: 1.40 -> 1.99);
+    2 updates gave 117, 4 gave 115. Held-out seeds 133-156: 16 -> 17 of 24 (133: 6.17 -> 2.69; 154:
+    2.15 -> 4.76).
     Once confirmed the votes count on while the line lasts: the prediction lags the first take-over by
     several updates, and votes started again after it gave the line near the old prediction back for
     two more (seeds 1-156: 132 of 156 on both bounds, against 134).
