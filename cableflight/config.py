@@ -142,6 +142,16 @@ class EstimatorConfig(_Section):
     # 1.7 m cable seen from 1.6 m peaks near 160 px/s and 310 px/s^2, so these leave a factor 3-5.
     max_speed_px_s: float = Field(default=500.0, gt=0.0)
     max_accel_px_s2: float = Field(default=1500.0, gt=0.0)
+    # The prediction the gate and the rules compare candidate ends with, once the track has lasted
+    # pendulum_after detections: the cable as a pendulum hung along the thrust axis, corrected by each
+    # detection as an alpha-beta filter with the innovation capped (estimation/pendulum_track.py). A run of
+    # wrong ends then moves it by at most position gain x cap per update; the Bezier's value, used before
+    # that and with pendulum_after = 0, follows them within a few updates.
+    pendulum_after: int = Field(default=20, ge=0)
+    pendulum_position_gain: float = Field(default=0.05, gt=0.0, le=1.0)
+    pendulum_rate_gain: float = Field(default=0.002, ge=0.0, le=1.0)
+    pendulum_innovation_cap_deg: float = Field(default=2.0, gt=0.0, le=90.0)
+    pendulum_damping_per_s: float = Field(default=0.2, ge=0.0)
     # No estimate (NaN) until the detections span this long (40 % of the 0.5 s the Bezier sees): a curve
     # through the first few is a guess (4.6 deg RMSE over the first 80 ms in the indoor scene).
     min_history_ms: float = Field(default=200.0, ge=0.0)

@@ -27,6 +27,7 @@ from cableflight.estimation.detection import (
 )
 from cableflight.estimation.history import DetectionHistory
 from cableflight.estimation.line import CableLine
+from cableflight.estimation.pendulum_track import PendulumSettings, PendulumTrack
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec, VoxelWindow
 from cableflight.events.types import EventArray
 from cableflight.frames import cable_state
@@ -151,7 +152,18 @@ class CableEstimator:
         self._tentative: list[tuple[float, float]] = []
         self._votes: TakeOverVotes | None = None  # a far larger line elsewhere, seen in updates in a row
         self._track_length = 0  # detections since the track was last (re)acquired
+        self.pendulum = PendulumTrack(
+            PendulumSettings(
+                length_m=self.geometry.length_m,
+                position_gain=est.pendulum_position_gain,
+                rate_gain=est.pendulum_rate_gain,
+                innovation_cap_rad=math.radians(est.pendulum_innovation_cap_deg),
+                damping_per_s=est.pendulum_damping_per_s,
+                period_s=est.update_period_ms / 1000.0,
+            )
+        )
         self.last_measurement: CableMeasurement | None = None
+        self.last_prediction: tuple[float, float] | None = None  # where the latest update expected the end
 
     @property
     def update_period_us(self) -> int:
@@ -172,23 +184,35 @@ class CableEstimator:
         _lap(timer, "polarity_filter")
         labels = self.clusterer.labels(cloud)
         _lap(timer, "clustering")
-        measurement = self._measure(cloud, labels, t_now_us)
+        R_WB = attitude.rotation(t_now_us)
+        measurement = self._measure(cloud, labels, t_now_us, R_WB)
         if measurement is not None:
             self._remember(measurement, attitude)
         _lap(timer, "line_fit")
-        estimate = self._estimate(t_now_us, attitude, measurement, len(cloud), timer)
+        estimate = self._estimate(t_now_us, R_WB, measurement, len(cloud), timer)
         _lap(timer, "geometry")
         return estimate
 
-    def _prediction(self) -> tuple[float, float] | None:
+    def _prediction(self, t_now_us: int, R_WB: FloatArray) -> tuple[float, float] | None:
+        """Where the load end is expected now: the pendulum's direction seen by the camera posed as it is,
+        before that the smoother's last value; None while (re)acquiring."""
         if self._last is None or self._misses >= self.config.estimator.reacquire_after:
+            self.pendulum.stop()
             return None
-        return self._last
+        n_W = self.pendulum.direction_at(t_now_us, R_WB[:, 2])
+        if n_W is None:
+            return self._last
+        x_C = n_W @ (self.geometry.length_m * (R_WB @ self.geometry.R_BC)) - self._p_C
+        if not x_C[2] > 0.0:
+            return self._last  # behind the camera: no place in the image to gate around
+        u, v = x_C[:2] / x_C[2] * self._focal + self._centre
+        du, dv = self.geometry.camera.distort_pixel(u, v)
+        return float(du), float(dv)
 
     def _measure(
-        self, cloud: VoxelCloud, labels: npt.NDArray[np.int64], t_now_us: int
+        self, cloud: VoxelCloud, labels: npt.NDArray[np.int64], t_now_us: int, R_WB: FloatArray
     ) -> CableMeasurement | None:
-        predicted = self._prediction()
+        predicted = self.last_prediction = self._prediction(t_now_us, R_WB)
         found = select_cable(
             cloud, labels, self.config.estimator, self._attach_h, predicted, self.spec.width, self.spec.height,
             self._held_end(t_now_us) if predicted is not None else None, self._votes,
@@ -224,6 +248,11 @@ class CableEstimator:
             min(t_us, t_now_us), float(u), float(v), int(members.size), line
         )
         return self.last_measurement
+
+    def _track_lasted(self) -> bool:
+        """The track has lasted pendulum_after detections: the smoother's state may start the pendulum."""
+        after = self.config.estimator.pendulum_after
+        return 0 < after <= self._track_length
 
     def _held_end(self, t_now_us: int) -> HeldEnd | None:
         """Where a quiet load end is held: the last end seen, once the track has lasted
@@ -330,7 +359,10 @@ class CableEstimator:
         if not np.isfinite(n_B).all():
             return
         quality = min(1.0, m.cluster_size / QUALITY_FULL_SIZE)
-        self.history.append(m.t_us, attitude.rotation(m.t_us) @ n_B, quality)
+        R_WB = attitude.rotation(m.t_us)
+        n_W = R_WB @ n_B
+        self.history.append(m.t_us, n_W, quality)
+        self.pendulum.observe(m.t_us, n_W, R_WB[:, 2])
 
     def _pixels_now(self, R_WB_now: FloatArray) -> FloatArray:
         """Where the stored directions would appear to the camera posed as it is now, shape (N, 2)."""
@@ -343,7 +375,7 @@ class CableEstimator:
     def _estimate(
         self,
         t_now_us: int,
-        attitude: AttitudeSource,
+        R_WB: FloatArray,
         measurement: CableMeasurement | None,
         candidates: int,
         timer: StageTimer | None,
@@ -362,7 +394,6 @@ class CableEstimator:
         if not ready:
             nan = float("nan")
             return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
-        R_WB = attitude.rotation(t_now_us)
         uv = self._pixels_now(R_WB)
         fit = self.bezier.fit(times, uv, t_now_us, self.history.qualities())
         _lap(timer, "bezier")
@@ -371,8 +402,11 @@ class CableEstimator:
             self._last = (float(du), float(dv))
         # The virtual camera is held at the current attitude, so n_B_dot is already the rate in W, in B.
         n_B, n_B_dot = self.geometry.cable_in_body_at(fit.u, fit.v, fit.u_dot, fit.v_dot)
-        phi, theta, phi_dot, theta_dot = cable_state(R_WB @ n_B, R_WB @ n_B_dot)
+        n_W, n_W_dot = R_WB @ n_B, R_WB @ n_B_dot
+        phi, theta, phi_dot, theta_dot = cable_state(n_W, n_W_dot)
         valid = all(math.isfinite(x) for x in (phi, theta, phi_dot, theta_dot))
+        if valid and detected and not self.pendulum.started and self._track_lasted():
+            self.pendulum.start(t_now_us, n_W, n_W_dot)
         return CableEstimate(
             t_now_us, float(phi), float(theta), float(phi_dot), float(theta_dot), fit.u, fit.v,
             detected, valid, candidates, cluster,

@@ -202,3 +202,28 @@ def test_an_end_last_seen_off_the_line_does_not_hold_the_reference_back() -> Non
     assert est._moved_too_far(end_short, line, 1_005_000)
     est._last_seen = (263.0, 120.0)
     assert not est._moved_too_far(end_short, line, 1_005_000)
+
+
+def test_once_the_track_has_lasted_the_pendulum_predicts_where_the_cable_is() -> None:
+    """A still cable seen with its end at v = 150: after pendulum_after detections the prediction is the
+    pendulum's, started from the smoother and seen through the camera, and it lies on the seen end."""
+    rng = np.random.default_rng(5)
+    est = CableEstimator(Config.model_validate({}))
+    seen = _run(est, [150] * 80, rng)
+    assert est.pendulum.started and est.last_prediction is not None and est.last_measurement is not None
+    u, v = est.last_prediction
+    assert abs(u - est.last_measurement.u) < 1.0 and abs(v - seen[-1]) < 1.5
+    off = CableEstimator(Config.model_validate({"estimator": {"pendulum_after": 0}}))
+    _run(off, [150] * 80, rng)
+    assert not off.pendulum.started
+
+
+def test_the_pendulum_starts_afresh_after_the_cable_is_lost() -> None:
+    lost = [150] * 80 + [None] * 20
+    est = CableEstimator(Config.model_validate({}))
+    _run(est, lost, np.random.default_rng(6))
+    assert not est.pendulum.started and est.last_prediction is None
+    again = CableEstimator(Config.model_validate({}))
+    _run(again, lost + [150] * 10, np.random.default_rng(6))
+    assert again.last_prediction is not None  # tracking again...
+    assert not again.pendulum.started  # ...a new track: the smoother predicts until it has lasted again

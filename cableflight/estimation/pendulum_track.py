@@ -1,0 +1,128 @@
+"""The cable as a pendulum hung along the thrust axis: where the load end will be seen next.
+
+The detector's gate and rules compare each window's candidate ends with a prediction. The Bezier's value
+follows the measurements, so a run of wrong ends (the cable's near part while the load end is quiet,
+ground texture lined up past it) drags the prediction along within a few updates, and the rules then keep
+choosing the wrong end. The pendulum does not follow them. A multirotor accelerates along its thrust axis
+z_B: the pivot's acceleration is a_p = (T / m) z_B + g, so the load feels g - a_p = -(T / m) z_B whatever
+the vehicle does (the cable's own pull on the vehicle acts along the cable and drops out of the load's
+tangential motion). With the height held, T / m = g / (z_B . e_z), and
+
+    n'' = -(g / (L cos tilt)) (I - n n^T) z_B - |n'|^2 n - c n'
+
+for the unit cable vector n in W. The measured directions correct the state as an alpha-beta filter
+does, with the innovation capped: a measurement that jumps moves the prediction by at most
+position_gain x the cap per update, while the model carries the true swing on.
+
+Over outdoor seeds 1-172 (4 s each): both bounds on 148 -> 154 seeds, theta_L mean 1.51 -> 1.37 deg
+(27, 50, 54, 58, 93, 100, 135, 140, 152 and 155 fixed; 56, 59, 98, 112 and 133 broken); indoor seeds
+1-16 unchanged. The prediction's median error against the true end, outdoor seed 40: 2.3 px (the
+Bezier) against 1.3 px. The gains are first choices from the filter's noise (0.3 deg per measurement,
+1 m/s^2 unmodelled): a cap of 1 or 4 deg, alpha 0.1, beta 0.005 or no damping gave 152, 149, 152, 150
+and 154 seeds. The Bezier remains the estimate itself (the paper's smoother); this only predicts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["PendulumSettings", "PendulumTrack"]
+
+FloatArray = npt.NDArray[np.float64]
+GRAVITY_M_S2 = 9.80665
+# Integration step: the pendulum's period is seconds, the updates are milliseconds apart.
+MAX_STEP_S = 0.005
+# The thrust axis is never this close to horizontal in flight; it keeps 1 / cos tilt finite.
+MIN_COS_TILT = 0.5
+# A cable swinging 30 deg on 1 m peaks near 1.6 rad/s; a rate beyond this is the filter's, not the cable's.
+MAX_RATE_RAD_S = 2.0
+
+
+@dataclass(frozen=True, slots=True)
+class PendulumSettings:
+    """The model and the filter's gains (config [estimator] pendulum_*)."""
+
+    length_m: float  # pivot to the load's centre
+    position_gain: float  # alpha: the share of the innovation taken into the direction
+    rate_gain: float  # beta: the share taken into the rate, per update period
+    innovation_cap_rad: float
+    damping_per_s: float  # air drag on the load, as a rate
+    period_s: float  # the estimator's update period, the filter's nominal sample time
+
+
+class PendulumTrack:
+    """The cable direction in W and its rate, propagated by the pendulum and corrected by measurements."""
+
+    def __init__(self, settings: PendulumSettings) -> None:
+        self.settings = settings
+        self._n: FloatArray | None = None
+        self._n_dot = np.zeros(3)
+        self._t_us = 0
+
+    @property
+    def started(self) -> bool:
+        """Whether the track holds a state to predict from."""
+        return self._n is not None
+
+    def start(self, t_us: int, n_W: FloatArray, n_W_dot: FloatArray) -> None:
+        """Take the state from the smoother (a settled track's direction and rate)."""
+        n = np.asarray(n_W, dtype=np.float64) / float(np.linalg.norm(n_W))
+        self._n, self._n_dot, self._t_us = n, _capped(_tangent(n, np.asarray(n_W_dot, dtype=np.float64))), t_us
+
+    def stop(self) -> None:
+        """Forget the state (the cable is lost: the next track starts afresh)."""
+        self._n = None
+
+    def observe(self, t_us: int, n_W: FloatArray, z_B: FloatArray) -> None:
+        """Propagate to a measurement's time and correct by its direction (z_B: the thrust axis in W)."""
+        if self._n is None or t_us <= self._t_us:
+            return
+        s = self.settings
+        n, n_dot = self._propagated(t_us, z_B)
+        innovation = _tangent(n, np.asarray(n_W, dtype=np.float64) - n)
+        size = float(np.linalg.norm(innovation))
+        if size > s.innovation_cap_rad:
+            innovation *= s.innovation_cap_rad / size
+        n = n + s.position_gain * innovation
+        n /= float(np.linalg.norm(n))
+        n_dot = _capped(_tangent(n, n_dot + (s.rate_gain / s.period_s) * innovation))
+        self._n, self._n_dot, self._t_us = n, n_dot, t_us
+
+    def direction_at(self, t_us: int, z_B: FloatArray) -> FloatArray | None:
+        """The cable direction predicted at t_us, or None before start."""
+        if self._n is None:
+            return None
+        return self._propagated(t_us, z_B)[0]
+
+    def _propagated(self, t_us: int, z_B: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Semi-implicit Euler steps from the state's time to t_us, the thrust axis held at z_B."""
+        assert self._n is not None
+        s = self.settings
+        z = np.asarray(z_B, dtype=np.float64)
+        pull = z * (-GRAVITY_M_S2 / (s.length_m * max(float(z[2]), MIN_COS_TILT)))
+        n, n_dot = self._n, self._n_dot
+        remaining = max(t_us - self._t_us, 0) / 1e6
+        while remaining > 0.0:
+            h = min(MAX_STEP_S, remaining)
+            accel = _tangent(n, pull) - float(n_dot @ n_dot) * n - s.damping_per_s * n_dot
+            n_dot = n_dot + h * accel
+            n = n + h * n_dot
+            n = n / float(np.linalg.norm(n))
+            n_dot = _tangent(n, n_dot)
+            remaining -= h
+        return n, n_dot
+
+
+def _tangent(n: FloatArray, x: FloatArray) -> FloatArray:
+    """x without its component along the unit vector n."""
+    out: FloatArray = x - n * float(n @ x)
+    return out
+
+
+def _capped(rate: FloatArray) -> FloatArray:
+    size = float(np.linalg.norm(rate))
+    return rate * (MAX_RATE_RAD_S / size) if size > MAX_RATE_RAD_S else rate
+
