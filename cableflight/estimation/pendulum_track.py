@@ -12,14 +12,18 @@ tangential motion). With the height held, T / m = g / (z_B . e_z), and
 
 for the unit cable vector n in W. The measured directions correct the state as an alpha-beta filter
 does, with the innovation capped: a measurement that jumps moves the prediction by at most
-position_gain x the cap per update, while the model carries the true swing on.
+position_gain x the cap per update, while the model carries the true swing on. Every correction capped
+for lost_after updates in a row means the pendulum itself is wrong (started from a smoother that had
+followed a wrong end, or a swing it does not model): it stops, and the caller starts it again.
 
 Over outdoor seeds 1-172 (4 s each): both bounds on 148 -> 154 seeds, theta_L mean 1.51 -> 1.37 deg
 (27, 50, 54, 58, 93, 100, 135, 140, 152 and 155 fixed; 56, 59, 98, 112 and 133 broken); indoor seeds
 1-16 unchanged. The prediction's median error against the true end, outdoor seed 40: 2.3 px (the
 Bezier) against 1.3 px. The gains are first choices from the filter's noise (0.3 deg per measurement,
 1 m/s^2 unmodelled): a cap of 1 or 4 deg, alpha 0.1, beta 0.005 or no damping gave 152, 149, 152, 150
-and 154 seeds. The Bezier remains the estimate itself (the paper's smoother); this only predicts.
+and 154 seeds. Losing lock after 40 capped updates: 156 (10, 20, 60, 80: 147, 150, 154, 155). On
+seeds 173-200, simulated after all this was chosen: 23 -> 27 of 28 (26 without the loss of lock),
+theta_L mean 1.52 -> 1.27 deg. The Bezier remains the estimate itself (the paper's smoother); this only predicts.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ class PendulumSettings:
     rate_gain: float  # beta: the share taken into the rate, per update period
     innovation_cap_rad: float
     damping_per_s: float  # air drag on the load, as a rate
+    lost_after: int  # this many capped innovations in a row: the track has lost lock and stops (0: never)
     period_s: float  # the estimator's update period, the filter's nominal sample time
 
 
@@ -61,6 +66,7 @@ class PendulumTrack:
         self._n: FloatArray | None = None
         self._n_dot = np.zeros(3)
         self._t_us = 0
+        self._capped_in_a_row = 0
 
     @property
     def started(self) -> bool:
@@ -71,6 +77,7 @@ class PendulumTrack:
         """Take the state from the smoother (a settled track's direction and rate)."""
         n = np.asarray(n_W, dtype=np.float64) / float(np.linalg.norm(n_W))
         self._n, self._n_dot, self._t_us = n, _capped(_tangent(n, np.asarray(n_W_dot, dtype=np.float64))), t_us
+        self._capped_in_a_row = 0
 
     def stop(self) -> None:
         """Forget the state (the cable is lost: the next track starts afresh)."""
@@ -86,6 +93,12 @@ class PendulumTrack:
         size = float(np.linalg.norm(innovation))
         if size > s.innovation_cap_rad:
             innovation *= s.innovation_cap_rad / size
+            self._capped_in_a_row += 1
+            if 0 < s.lost_after <= self._capped_in_a_row:
+                self.stop()
+                return
+        else:
+            self._capped_in_a_row = 0
         n = n + s.position_gain * innovation
         n /= float(np.linalg.norm(n))
         n_dot = _capped(_tangent(n, n_dot + (s.rate_gain / s.period_s) * innovation))

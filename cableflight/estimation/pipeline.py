@@ -159,6 +159,7 @@ class CableEstimator:
                 rate_gain=est.pendulum_rate_gain,
                 innovation_cap_rad=math.radians(est.pendulum_innovation_cap_deg),
                 damping_per_s=est.pendulum_damping_per_s,
+                lost_after=est.pendulum_lost_after,
                 period_s=est.update_period_ms / 1000.0,
             )
         )

@@ -16,7 +16,7 @@ UP = np.array([0.0, 0.0, 1.0])
 def _settings(**overrides: float) -> PendulumSettings:
     values: dict[str, float] = dict(
         length_m=LENGTH_M, position_gain=0.05, rate_gain=0.002, innovation_cap_rad=math.radians(2.0),
-        damping_per_s=0.0, period_s=0.005,
+        damping_per_s=0.0, period_s=0.005, lost_after=0,
     )
     values.update(overrides)
     return PendulumSettings(**values)  # type: ignore[arg-type]
@@ -115,3 +115,20 @@ def test_stopped_track_predicts_nothing_and_observations_wait_for_a_start() -> N
     assert track.started
     track.stop()
     assert not track.started and track.direction_at(10_000, UP) is None
+
+
+def test_a_pendulum_every_measurement_disagrees_with_has_lost_lock() -> None:
+    """Capped for lost_after updates in a row, it stops; one measurement it agrees with resets the count."""
+    track = PendulumTrack(_settings(lost_after=4))
+    track.start(0, _at(0.0), np.zeros(3))
+    for k in range(1, 4):
+        track.observe(5_000 * k, _at(15.0), UP)
+    assert track.started
+    near = track.direction_at(20_000, UP)
+    assert near is not None
+    track.observe(20_000, near, UP)  # agrees: the count starts again
+    for k in range(5, 8):
+        track.observe(5_000 * k, _at(15.0), UP)
+    assert track.started
+    track.observe(40_000, _at(15.0), UP)
+    assert not track.started
