@@ -28,6 +28,7 @@ theta_L mean 1.52 -> 1.27 deg. The Bezier remains the estimate itself (the paper
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,12 +60,16 @@ class PendulumSettings:
 
 
 class PendulumTrack:
-    """The cable direction in W and its rate, propagated by the pendulum and corrected by measurements."""
+    """The cable direction in W and its rate, propagated by the pendulum and corrected by measurements.
+
+    Three-vectors are kept as float tuples: each update takes a few steps of a few dozen products, which
+    numpy's per-call overhead made 120 us of the estimator's 0.7 ms (outdoor seed 1); as floats, 15 us.
+    """
 
     def __init__(self, settings: PendulumSettings) -> None:
         self.settings = settings
-        self._n: FloatArray | None = None
-        self._n_dot = np.zeros(3)
+        self._n: Vec | None = None
+        self._n_dot: Vec = (0.0, 0.0, 0.0)
         self._t_us = 0
         self._capped_in_a_row = 0
 
@@ -75,8 +80,8 @@ class PendulumTrack:
 
     def start(self, t_us: int, n_W: FloatArray, n_W_dot: FloatArray) -> None:
         """Take the state from the smoother (a settled track's direction and rate)."""
-        n = np.asarray(n_W, dtype=np.float64) / float(np.linalg.norm(n_W))
-        self._n, self._n_dot, self._t_us = n, _capped(_tangent(n, np.asarray(n_W_dot, dtype=np.float64))), t_us
+        n = _normalized(_vec(n_W))
+        self._n, self._n_dot, self._t_us = n, _capped(_tangent(n, _vec(n_W_dot))), t_us
         self._capped_in_a_row = 0
 
     def stop(self) -> None:
@@ -89,53 +94,73 @@ class PendulumTrack:
             return
         s = self.settings
         n, n_dot = self._propagated(t_us, z_B)
-        innovation = _tangent(n, np.asarray(n_W, dtype=np.float64) - n)
-        size = float(np.linalg.norm(innovation))
+        innovation = _tangent(n, _plus(_vec(n_W), -1.0, n))
+        size = math.sqrt(_dot(innovation, innovation))
         if size > s.innovation_cap_rad:
-            innovation *= s.innovation_cap_rad / size
+            innovation = _scaled(innovation, s.innovation_cap_rad / size)
             self._capped_in_a_row += 1
             if 0 < s.lost_after <= self._capped_in_a_row:
                 self.stop()
                 return
         else:
             self._capped_in_a_row = 0
-        n = n + s.position_gain * innovation
-        n /= float(np.linalg.norm(n))
-        n_dot = _capped(_tangent(n, n_dot + (s.rate_gain / s.period_s) * innovation))
+        n = _normalized(_plus(n, s.position_gain, innovation))
+        n_dot = _capped(_tangent(n, _plus(n_dot, s.rate_gain / s.period_s, innovation)))
         self._n, self._n_dot, self._t_us = n, n_dot, t_us
 
     def direction_at(self, t_us: int, z_B: FloatArray) -> FloatArray | None:
         """The cable direction predicted at t_us, or None before start."""
         if self._n is None:
             return None
-        return self._propagated(t_us, z_B)[0]
+        return np.array(self._propagated(t_us, z_B)[0])
 
-    def _propagated(self, t_us: int, z_B: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _propagated(self, t_us: int, z_B: FloatArray) -> tuple[Vec, Vec]:
         """Semi-implicit Euler steps from the state's time to t_us, the thrust axis held at z_B."""
         assert self._n is not None
         s = self.settings
-        z = np.asarray(z_B, dtype=np.float64)
-        pull = z * (-GRAVITY_M_S2 / (s.length_m * max(float(z[2]), MIN_COS_TILT)))
+        z = _vec(z_B)
+        pull = _scaled(z, -GRAVITY_M_S2 / (s.length_m * max(z[2], MIN_COS_TILT)))
         n, n_dot = self._n, self._n_dot
         remaining = max(t_us - self._t_us, 0) / 1e6
         while remaining > 0.0:
             h = min(MAX_STEP_S, remaining)
-            accel = _tangent(n, pull) - float(n_dot @ n_dot) * n - s.damping_per_s * n_dot
-            n_dot = n_dot + h * accel
-            n = n + h * n_dot
-            n = n / float(np.linalg.norm(n))
+            accel = _plus(_plus(_tangent(n, pull), -_dot(n_dot, n_dot), n), -s.damping_per_s, n_dot)
+            n_dot = _plus(n_dot, h, accel)
+            n = _normalized(_plus(n, h, n_dot))
             n_dot = _tangent(n, n_dot)
             remaining -= h
         return n, n_dot
 
 
-def _tangent(n: FloatArray, x: FloatArray) -> FloatArray:
+Vec = tuple[float, float, float]
+
+
+def _vec(a: FloatArray) -> Vec:
+    return float(a[0]), float(a[1]), float(a[2])
+
+
+def _dot(a: Vec, b: Vec) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _plus(a: Vec, k: float, b: Vec) -> Vec:
+    """a + k b."""
+    return a[0] + k * b[0], a[1] + k * b[1], a[2] + k * b[2]
+
+
+def _scaled(a: Vec, k: float) -> Vec:
+    return k * a[0], k * a[1], k * a[2]
+
+
+def _normalized(a: Vec) -> Vec:
+    return _scaled(a, 1.0 / math.sqrt(_dot(a, a)))
+
+
+def _tangent(n: Vec, x: Vec) -> Vec:
     """x without its component along the unit vector n."""
-    out: FloatArray = x - n * float(n @ x)
-    return out
+    return _plus(x, -_dot(n, x), n)
 
 
-def _capped(rate: FloatArray) -> FloatArray:
-    size = float(np.linalg.norm(rate))
-    return rate * (MAX_RATE_RAD_S / size) if size > MAX_RATE_RAD_S else rate
-
+def _capped(rate: Vec) -> Vec:
+    size = math.sqrt(_dot(rate, rate))
+    return _scaled(rate, MAX_RATE_RAD_S / size) if size > MAX_RATE_RAD_S else rate
