@@ -63,7 +63,7 @@ class PendulumTrack:
     """The cable direction in W and its rate, propagated by the pendulum and corrected by measurements.
 
     Three-vectors are kept as float tuples: each update takes a few steps of a few dozen products, which
-    numpy's per-call overhead made 120 us of the estimator's 0.7 ms (outdoor seed 1); as floats, 15 us.
+    numpy's per-call overhead made 120 us of the estimator's 0.7 ms (outdoor seed 1).
     """
 
     def __init__(self, settings: PendulumSettings) -> None:
@@ -115,22 +115,31 @@ class PendulumTrack:
         return np.array(self._propagated(t_us, z_B)[0])
 
     def _propagated(self, t_us: int, z_B: FloatArray) -> tuple[Vec, Vec]:
-        """Semi-implicit Euler steps from the state's time to t_us, the thrust axis held at z_B."""
+        """Semi-implicit Euler steps from the state's time to t_us, the thrust axis held at z_B.
+
+        Written out in scalars: the vector helpers' calls cost more than the arithmetic here."""
         assert self._n is not None
         s = self.settings
-        z = _vec(z_B)
-        pull = _scaled(z, -GRAVITY_M_S2 / (s.length_m * max(z[2], MIN_COS_TILT)))
-        n, n_dot = self._n, self._n_dot
+        zx, zy, zz = float(z_B[0]), float(z_B[1]), float(z_B[2])
+        k = -GRAVITY_M_S2 / (s.length_m * max(zz, MIN_COS_TILT))
+        px, py, pz = k * zx, k * zy, k * zz  # the pull per unit length
+        (nx, ny, nz), (vx, vy, vz) = self._n, self._n_dot
+        c = s.damping_per_s
         remaining = max(t_us - self._t_us, 0) / 1e6
         while remaining > 0.0:
             h = min(MAX_STEP_S, remaining)
-            accel = _plus(_plus(_tangent(n, pull), -_dot(n_dot, n_dot), n), -s.damping_per_s, n_dot)
-            n_dot = _plus(n_dot, h, accel)
-            n = _normalized(_plus(n, h, n_dot))
-            n_dot = _tangent(n, n_dot)
+            along = nx * px + ny * py + nz * pz  # the pull's part along the cable: the tension takes it
+            spin = vx * vx + vy * vy + vz * vz  # |n'|^2: what keeps n on the unit sphere
+            vx += h * (px - along * nx - spin * nx - c * vx)
+            vy += h * (py - along * ny - spin * ny - c * vy)
+            vz += h * (pz - along * nz - spin * nz - c * vz)
+            nx, ny, nz = nx + h * vx, ny + h * vy, nz + h * vz
+            scale = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+            nx, ny, nz = nx * scale, ny * scale, nz * scale
+            radial = nx * vx + ny * vy + nz * vz
+            vx, vy, vz = vx - radial * nx, vy - radial * ny, vz - radial * nz
             remaining -= h
-        return n, n_dot
-
+        return (nx, ny, nz), (vx, vy, vz)
 
 Vec = tuple[float, float, float]
 

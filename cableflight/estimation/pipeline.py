@@ -206,9 +206,8 @@ class CableEstimator:
         x_C = n_W @ (self.geometry.length_m * (R_WB @ self.geometry.R_BC)) - self._p_C
         if not x_C[2] > 0.0:
             return self._last  # behind the camera: no place in the image to gate around
-        u, v = x_C[:2] / x_C[2] * self._focal + self._centre
-        du, dv = self.geometry.camera.distort_pixel(u, v)
-        return float(du), float(dv)
+        u, v = self.geometry.camera.project(x_C)
+        return float(u), float(v)
 
     def _measure(
         self, cloud: VoxelCloud, labels: npt.NDArray[np.int64], t_now_us: int, R_WB: FloatArray
