@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "GRAVITY_M_S2",
     "cable_angles",
     "cable_jacobian",
     "cable_rates",
@@ -22,6 +23,7 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+GRAVITY_M_S2 = 9.80665  # standard gravity; W's z points up, so gravity is -GRAVITY_M_S2 e_z
 
 
 def rotation_zyx(roll: npt.ArrayLike, pitch: npt.ArrayLike, yaw: npt.ArrayLike) -> FloatArray:

@@ -34,10 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from cableflight.frames import GRAVITY_M_S2
+
 __all__ = ["PendulumSettings", "PendulumTrack"]
 
 FloatArray = npt.NDArray[np.float64]
-GRAVITY_M_S2 = 9.80665
 # Integration step: the pendulum's period is seconds, the updates are milliseconds apart.
 MAX_STEP_S = 0.005
 # The thrust axis is never this close to horizontal in flight; it keeps 1 / cos tilt finite.

@@ -13,10 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from cableflight.frames import GRAVITY_M_S2
+
 __all__ = ["GRAVITY_M_S2", "PendulumState", "step_pendulum"]
 
 FloatArray = npt.NDArray[np.float64]
-GRAVITY_M_S2 = 9.80665
 _G_W = np.array([0.0, 0.0, -GRAVITY_M_S2])
 
 
