@@ -155,8 +155,6 @@ class EstimatorConfig(_Section):
     pendulum_innovation_cap_deg: float = Field(default=2.0, gt=0.0, le=90.0)
     pendulum_damping_per_s: float = Field(default=0.2, ge=0.0)
     pendulum_lost_after: int = Field(default=40, ge=0)
-    # A detection the pendulum disagrees with (its correction capped) weighs this much in the Bezier fit.
-    pendulum_disagreement_weight: float = Field(default=0.5, gt=0.0, le=1.0)
     # No estimate (NaN) until the detections span this long (40 % of the 0.5 s the Bezier sees): a curve
     # through the first few is a guess (4.6 deg RMSE over the first 80 ms in the indoor scene).
     min_history_ms: float = Field(default=200.0, ge=0.0)

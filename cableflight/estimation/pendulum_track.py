@@ -14,8 +14,7 @@ for the unit cable vector n in W. The measured directions correct the state as a
 does, with the innovation capped: a measurement that jumps moves the prediction by at most
 position_gain x the cap per update, while the model carries the true swing on. Every correction capped
 for lost_after updates in a row means the pendulum itself is wrong (started from a smoother that had
-followed a wrong end, or a swing it does not model): it stops, and the caller starts it again. A
-detection it disagrees with also weighs less in the smoother (the caller's disagreement weight).
+followed a wrong end, or a swing it does not model): it stops, and the caller starts it again.
 
 Over outdoor seeds 1-172 (4 s each): both bounds on 148 -> 154 seeds, theta_L mean 1.51 -> 1.37 deg
 (27, 50, 54, 58, 93, 100, 135, 140, 152 and 155 fixed; 56, 59, 98, 112 and 133 broken); indoor seeds
@@ -90,11 +89,10 @@ class PendulumTrack:
         """Forget the state (the cable is lost: the next track starts afresh)."""
         self._n = None
 
-    def observe(self, t_us: int, n_W: FloatArray, z_B: FloatArray) -> bool:
-        """Propagate to a measurement's time and correct by its direction (z_B: the thrust axis in W).
-        False when the pendulum disagrees with it (the correction was capped)."""
+    def observe(self, t_us: int, n_W: FloatArray, z_B: FloatArray) -> None:
+        """Propagate to a measurement's time and correct by its direction (z_B: the thrust axis in W)."""
         if self._n is None or t_us <= self._t_us:
-            return True
+            return
         s = self.settings
         n, n_dot = self._propagated(t_us, z_B)
         innovation = _tangent(n, _plus(_vec(n_W), -1.0, n))
@@ -104,13 +102,12 @@ class PendulumTrack:
             self._capped_in_a_row += 1
             if 0 < s.lost_after <= self._capped_in_a_row:
                 self.stop()
-                return False
+                return
         else:
             self._capped_in_a_row = 0
         n = _normalized(_plus(n, s.position_gain, innovation))
         n_dot = _capped(_tangent(n, _plus(n_dot, s.rate_gain / s.period_s, innovation)))
         self._n, self._n_dot, self._t_us = n, n_dot, t_us
-        return self._capped_in_a_row == 0
 
     def direction_at(self, t_us: int, z_B: FloatArray) -> FloatArray | None:
         """The cable direction predicted at t_us, or None before start."""

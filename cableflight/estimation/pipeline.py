@@ -361,11 +361,8 @@ class CableEstimator:
         quality = min(1.0, m.cluster_size / QUALITY_FULL_SIZE)
         R_WB = attitude.rotation(m.t_us)
         n_W = R_WB @ n_B
-        if not self.pendulum.observe(m.t_us, n_W, R_WB[:, 2]):
-            # Further from the pendulum than the load can have moved: as the Huber weights do within the
-            # fit, a detection physics disagrees with pulls the curve less (mostly a wrong end).
-            quality *= self.config.estimator.pendulum_disagreement_weight
         self.history.append(m.t_us, n_W, quality)
+        self.pendulum.observe(m.t_us, n_W, R_WB[:, 2])
 
     def _pixels_now(self, R_WB_now: FloatArray) -> FloatArray:
         """Where the stored directions would appear to the camera posed as it is now, shape (N, 2)."""

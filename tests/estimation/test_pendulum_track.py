@@ -132,11 +132,3 @@ def test_a_pendulum_every_measurement_disagrees_with_has_lost_lock() -> None:
     assert track.started
     track.observe(40_000, _at(15.0), UP)
     assert not track.started
-
-
-def test_observe_says_whether_the_pendulum_agrees() -> None:
-    track = PendulumTrack(_settings())
-    assert track.observe(5_000, _at(30.0), UP)  # not started: no evidence against anything
-    track.start(0, _at(0.0), np.zeros(3))
-    assert track.observe(5_000, _at(0.5), UP)
-    assert not track.observe(10_000, _at(20.0), UP)

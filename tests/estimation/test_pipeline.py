@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -229,14 +227,3 @@ def test_the_pendulum_starts_afresh_after_the_cable_is_lost() -> None:
     _run(again, lost + [150] * 10, np.random.default_rng(6))
     assert again.last_prediction is not None  # tracking again...
     assert not again.pendulum.started  # ...a new track: the smoother predicts until it has lasted again
-
-
-def test_a_detection_the_pendulum_disagrees_with_weighs_less_in_the_smoother() -> None:
-    est = CableEstimator(Config.model_validate({}))
-    _run(est, [150] * 80, np.random.default_rng(7))
-    assert est.pendulum.started and est.last_measurement is not None
-    m = est.last_measurement
-    est._remember(replace(m, t_us=m.t_us + 5_000), AttitudeTrack.level())  # where the cable is
-    agreed = float(est.history.qualities()[-1])
-    est._remember(replace(m, t_us=m.t_us + 10_000, v=m.v + 40.0), AttitudeTrack.level())  # 40 px off at once
-    assert float(est.history.qualities()[-1]) == pytest.approx(0.5 * agreed)
