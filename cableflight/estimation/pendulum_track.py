@@ -16,14 +16,15 @@ position_gain x the cap per update, while the model carries the true swing on. E
 for lost_after updates in a row means the pendulum itself is wrong (started from a smoother that had
 followed a wrong end, or a swing it does not model): it stops, and the caller starts it again.
 
-Over outdoor seeds 1-172 (4 s each): both bounds on 148 -> 154 seeds, theta_L mean 1.51 -> 1.37 deg
-(27, 50, 54, 58, 93, 100, 135, 140, 152 and 155 fixed; 56, 59, 98, 112 and 133 broken); indoor seeds
-1-16 unchanged. The prediction's median error against the true end, outdoor seed 40: 2.3 px (the
-Bezier) against 1.3 px. The gains are first choices from the filter's noise (0.3 deg per measurement,
-1 m/s^2 unmodelled): a cap of 1 or 4 deg, alpha 0.1, beta 0.005 or no damping gave 152, 149, 152, 150
-and 154 seeds. Losing lock after 40 capped updates: 156 (10, 20, 60, 80: 147, 150, 154, 155). On
-seeds 173-200, simulated after all this was chosen: 23 -> 27 of 28 (26 without the loss of lock),
-theta_L mean 1.52 -> 1.27 deg. The Bezier remains the estimate itself (the paper's smoother); this only predicts.
+Over outdoor seeds 1-172 (4 s each): both bounds (phi_L, theta_L, detection) on 147 -> 154 seeds,
+theta_L mean 1.51 -> 1.37 deg (27, 50, 54, 58, 93, 100, 135, 140, 152 and 155 fixed; 56, 59, 98, 112 and
+133 broken); indoor seeds 1-16 unchanged. The prediction's median error against the true end, outdoor
+seed 40: 2.3 px (the Bezier) against 1.3 px. The gains are first choices from the filter's noise (0.3
+deg per measurement, 1 m/s^2 unmodelled): a cap of 1 or 4 deg, alpha 0.1, beta 0.005 or no damping gave
+152, 149, 152, 150 and 154 seeds. Losing lock after 40 capped updates: 156 (10, 20, 60, 80: 147, 150,
+154, 155). On seeds 173-200, simulated after all this was chosen: 23 -> 27 of 28 (26 without the loss of
+lock), theta_L mean 1.52 -> 1.27 deg; seeds 173-215 in all 34 -> 39 of 43. The Bezier remains the
+estimate itself (the paper's smoother); this only predicts.
 """
 
 from __future__ import annotations
