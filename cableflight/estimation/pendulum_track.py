@@ -40,6 +40,7 @@ from cableflight.frames import GRAVITY_M_S2
 __all__ = ["PendulumSettings", "PendulumTrack"]
 
 FloatArray = npt.NDArray[np.float64]
+Vec = tuple[float, float, float]  # a 3-vector as floats (see PendulumTrack)
 # Integration step: the pendulum's period is seconds, the updates are milliseconds apart.
 MAX_STEP_S = 0.005
 # The thrust axis is never this close to horizontal in flight; it keeps 1 / cos tilt finite.
@@ -142,8 +143,6 @@ class PendulumTrack:
             vx, vy, vz = vx - radial * nx, vy - radial * ny, vz - radial * nz
             remaining -= h
         return (nx, ny, nz), (vx, vy, vz)
-
-Vec = tuple[float, float, float]
 
 
 def _vec(a: FloatArray) -> Vec:

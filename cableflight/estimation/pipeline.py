@@ -198,12 +198,11 @@ class CableEstimator:
         """Where the load end is expected now: the pendulum's direction seen by the camera posed as it is,
         before that the smoother's last value; None while (re)acquiring."""
         if self._last is None or self._misses >= self.config.estimator.reacquire_after:
-            self.pendulum.stop()
             return None
         n_W = self.pendulum.direction_at(t_now_us, R_WB[:, 2])
         if n_W is None:
             return self._last
-        x_C = n_W @ (self.geometry.length_m * (R_WB @ self.geometry.R_BC)) - self._p_C
+        x_C = self._in_camera(n_W, R_WB)
         if not x_C[2] > 0.0:
             return self._last  # behind the camera: no place in the image to gate around
         u, v = self.geometry.camera.project(x_C)
@@ -213,6 +212,8 @@ class CableEstimator:
         self, cloud: VoxelCloud, labels: npt.NDArray[np.int64], t_now_us: int, R_WB: FloatArray
     ) -> CableMeasurement | None:
         predicted = self.last_prediction = self._prediction(t_now_us, R_WB)
+        if predicted is None:
+            self.pendulum.stop()  # (re)acquiring: a new track starts the pendulum afresh
         found = select_cable(
             cloud, labels, self.config.estimator, self._attach_h, predicted, self.spec.width, self.spec.height,
             self._held_end(t_now_us) if predicted is not None else None, self._votes,
@@ -364,11 +365,16 @@ class CableEstimator:
         self.history.append(m.t_us, n_W, quality)
         self.pendulum.observe(m.t_us, n_W, R_WB[:, 2])
 
+    def _in_camera(self, n_W: FloatArray, R_WB: FloatArray) -> FloatArray:
+        """The load end in C for cable directions in W (rows), the vehicle posed at R_WB."""
+        g = self.geometry
+        # x_C = R_BC^T (l R_WB^T n_W - p_B) for every n_W, as rows.
+        x_C: FloatArray = n_W @ (g.length_m * (R_WB @ g.R_BC)) - self._p_C
+        return x_C
+
     def _pixels_now(self, R_WB_now: FloatArray) -> FloatArray:
         """Where the stored directions would appear to the camera posed as it is now, shape (N, 2)."""
-        g = self.geometry
-        # x_C = R_BC^T (l R_WB^T n_W - p_B) for every stored n_W, as rows.
-        x_C = self.history.directions() @ (g.length_m * (R_WB_now @ g.R_BC)) - self._p_C
+        x_C = self._in_camera(self.history.directions(), R_WB_now)
         out: FloatArray = x_C[:, :2] / x_C[:, 2:] * self._focal + self._centre
         return out
 
