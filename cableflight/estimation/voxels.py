@@ -114,10 +114,12 @@ class VoxelWindow:
     """The events of the last window_us as voxel sums, updated by what enters and what leaves.
 
     Each advance() becomes a chunk: its events' sums over the few time bins it spans, made by bincounts
-    (one per sum and bin, no scatter), added to the grid as whole planes. With updates on a fixed period
-    the window's edge falls on an earlier update's time, so a chunk leaves the window whole and leaving
-    costs a plane subtraction instead of a pass over its events; only a chunk cut by the edge (irregular
-    updates) is split event by event. Measured 10-20 % faster than scatter-adding every event in and out.
+    (one per sum and bin, no scatter) straight into the planes of those bins. With updates on a fixed
+    period the window's edge falls on an earlier update's time, so a chunk leaves the window whole, and
+    a bin no other chunk holds events in is then simply zeroed: no chunk keeps its sums, and leaving
+    costs no pass over its events. Only a bin shared by two chunks (irregular updates) or cut by the
+    edge has the leaving events' sums recomputed and subtracted. Measured 10-20 % faster than
+    scatter-adding every event in and out; zeroing instead of subtracting kept sums, a further 10 %.
     """
 
     def __init__(self, spec: VoxelGridSpec) -> None:
@@ -125,6 +127,12 @@ class VoxelWindow:
         self.plane = spec.plane
         self._sums = np.zeros((_SUMS, spec.slots * self.plane))
         self._slot_bin = np.full(spec.slots, -1, dtype=np.int64)
+        # Chunks holding events in each slot's bin: the last one to leave zeroes the plane.
+        self._holders = [0] * spec.slots
+        # Per slot, the flat indices of its mixed voxels until its sums change: with updates on a multiple
+        # of voxel_ms only the bin being filled and the one leaving change, so an update scans those two
+        # planes, not every slot's.
+        self._slot_mixed: list[npt.NDArray[np.intp] | None] = [None] * spec.slots
         self._chunks: deque[_Chunk] = deque()
         self._t_now = -(2**62)
 
@@ -147,44 +155,61 @@ class VoxelWindow:
                 self._add(_Chunk(*columns, self.spec))
         self._expire(oldest_kept)
 
+    def _plane_of(self, slot: int) -> FloatArray:
+        self._slot_mixed[slot] = None  # about to change
+        plane: FloatArray = self._sums[:, slot * self.plane : (slot + 1) * self.plane]
+        return plane
+
     def _add(self, chunk: _Chunk) -> None:
         self._chunks.append(chunk)
-        bins = chunk.first_bin + np.arange(chunk.bins)
-        self._slot_bin[bins % self.spec.slots] = bins
-        self._apply(chunk, chunk.sums, 1.0)
+        for b in range(chunk.bins):
+            if chunk.bounds[b] == chunk.bounds[b + 1]:
+                continue  # no event in this bin: the chunk holds nothing there
+            slot = (chunk.first_bin + b) % self.spec.slots
+            self._slot_bin[slot] = chunk.first_bin + b
+            chunk.sums_into(self._plane_of(slot), b, 0, len(chunk.t), 1.0 if self._holders[slot] else 0.0)
+            self._holders[slot] += 1
 
     def _expire(self, oldest_kept: int) -> None:
         while self._chunks:
             chunk = self._chunks[0]
-            if int(chunk.t[-1]) <= oldest_kept:
-                self._apply(chunk, chunk.sums, -1.0)
-                self._chunks.popleft()
-                continue
-            end = int(np.searchsorted(chunk.t, oldest_kept, side="right"))
+            whole = int(chunk.t[-1]) <= oldest_kept
+            end = len(chunk.t) if whole else int(np.searchsorted(chunk.t, oldest_kept, side="right"))
             if end > chunk.start:
-                gone = chunk.sums_of(chunk.start, end)
-                chunk.sums -= gone
-                self._apply(chunk, gone, -1.0)
-                chunk.start = end
-            break
+                self._take_back(chunk, end)
+            if not whole:
+                break
+            self._chunks.popleft()
 
-    def _apply(self, chunk: _Chunk, sums: FloatArray, sign: float) -> None:
-        """Add (sign 1) or subtract (-1) a chunk's per-bin planes of sums in the slots of their bins."""
-        plane, slots = self.plane, self.spec.slots
+    def _take_back(self, chunk: _Chunk, end: int) -> None:
+        """Remove the chunk's events start:end from the planes of their bins."""
         for b in range(chunk.bins):
-            slot = (chunk.first_bin + b) % slots
-            target = self._sums[:, slot * plane : (slot + 1) * plane]
-            block = sums[:, b * plane : (b + 1) * plane]
-            if sign > 0:
-                target += block
+            lo, hi = max(chunk.start, int(chunk.bounds[b])), min(end, int(chunk.bounds[b + 1]))
+            if lo >= hi:
+                continue
+            slot = (chunk.first_bin + b) % self.spec.slots
+            plane = self._plane_of(slot)
+            last_in_bin = hi == int(chunk.bounds[b + 1])
+            if last_in_bin and self._holders[slot] == 1:
+                plane.fill(0.0)  # what is left there is exactly these events' sums
             else:
-                target -= block
+                chunk.sums_into(plane, b, lo, hi, -1.0)
+            if last_in_bin:
+                self._holders[slot] -= 1
+        chunk.start = end
 
     def mixed_voxels(self) -> VoxelCloud:
         """Centroids of the voxels holding both polarities (mean polarity strictly inside (0, 1))."""
-        on, count = self._sums[_ON], self._sums[_COUNT]
-        idx = np.flatnonzero((on > 0.0) & (on < count))
-        return self._centroids(idx)
+        return self._centroids(np.concatenate([self._mixed_in(slot) for slot in range(self.spec.slots)]))
+
+    def _mixed_in(self, slot: int) -> npt.NDArray[np.intp]:
+        found = self._slot_mixed[slot]
+        if found is None:
+            lo, hi = slot * self.plane, (slot + 1) * self.plane
+            on, count = self._sums[_ON, lo:hi], self._sums[_COUNT, lo:hi]
+            found = np.flatnonzero((on > 0.0) & (on < count)) + lo
+            self._slot_mixed[slot] = found
+        return found
 
     def all_voxels(self) -> VoxelCloud:
         """Centroids of every occupied voxel (for inspection and plots)."""
@@ -193,12 +218,14 @@ class VoxelWindow:
     def _centroids(self, idx: npt.NDArray[np.intp]) -> VoxelCloud:
         s = self._sums[:, idx]
         cnt = s[_COUNT]
+        means = s[_ON : _DT + 1] / cnt  # ON fraction, x, y, t offset: one division for the four rows
         slot, rest = np.divmod(idx, self.plane)
         cell_u, cell_v = np.divmod(rest, self.spec.grid_v)
         cell_t = self._slot_bin[slot]
-        t_us = self.spec.bin_start_us(cell_t) + s[_DT] / cnt
+        t_us = self.spec.bin_start_us(cell_t) + means[_DT - 1]
         return VoxelCloud(
-            s[_X] / cnt, s[_Y] / cnt, t_us, s[_ON] / cnt, cnt, cell_u.astype(np.int64), cell_v.astype(np.int64), cell_t
+            means[_X - 1], means[_Y - 1], t_us, means[_ON - 1], cnt,
+            cell_u.astype(np.int64, copy=False), cell_v.astype(np.int64, copy=False), cell_t,
         )
 
 
@@ -225,10 +252,10 @@ _SUMS = 5
 
 
 class _Chunk:
-    """Events of one advance() and the sums they still hold in the window (rows as _SUMS, one plane per
-    time bin the chunk spans), until every one of them has left it."""
+    """Events of one advance() while any of them is still in the window, with their voxel cells and the
+    slice of each time bin they span."""
 
-    __slots__ = ("bins", "bounds", "cell", "first_bin", "p", "plane", "start", "start_us", "sums", "t", "x", "y")
+    __slots__ = ("bins", "bounds", "cell", "first_bin", "p", "plane", "start", "start_us", "t", "x", "y")
 
     def __init__(self, t: IntArray, x: U16Array, y: U16Array, p: npt.NDArray[np.uint8], spec: VoxelGridSpec) -> None:
         self.t, self.x, self.y, self.p = t, x, y, p
@@ -247,21 +274,26 @@ class _Chunk:
             column = column.astype(np.intp)
         self.cell = (column * spec.grid_v + y // spec.voxel_v).astype(np.intp)
         self.start = 0
-        self.sums = self.sums_of(0, t.shape[0])
 
-    def sums_of(self, lo: int, hi: int) -> FloatArray:
-        """The sums of events lo:hi, one plane per bin: a bincount per row and bin, no scatter."""
-        plane = self.plane
-        out = np.empty((_SUMS, self.bins * plane))  # every block is written below
-        for b in range(self.bins):
-            a, z = max(lo, int(self.bounds[b])), min(hi, int(self.bounds[b + 1]))
-            cell, block = self.cell[a:z], out[:, b * plane : (b + 1) * plane]
-            if a >= z:
-                block.fill(0.0)
-                continue
-            block[_COUNT] = np.bincount(cell, minlength=plane)
-            block[_ON] = np.bincount(cell, weights=self.p[a:z], minlength=plane)
-            block[_X] = np.bincount(cell, weights=self.x[a:z], minlength=plane)
-            block[_Y] = np.bincount(cell, weights=self.y[a:z], minlength=plane)
-            block[_DT] = np.bincount(cell, weights=self.t[a:z] - self.start_us[b], minlength=plane)
-        return out
+    def sums_into(self, plane: FloatArray, b: int, lo: int, hi: int, sign: float) -> None:
+        """Events lo:hi of bin b summed into a plane: written over it (sign 0), added (1), subtracted (-1).
+
+        A bincount per row, no scatter. Writing over a plane no other chunk holds events in saves
+        reading it back.
+        """
+        a, z = max(lo, int(self.bounds[b])), min(hi, int(self.bounds[b + 1]))
+        cell, n = self.cell[a:z], self.plane
+        rows = (
+            (_COUNT, np.bincount(cell, minlength=n)),
+            (_ON, np.bincount(cell, weights=self.p[a:z], minlength=n)),
+            (_X, np.bincount(cell, weights=self.x[a:z], minlength=n)),
+            (_Y, np.bincount(cell, weights=self.y[a:z], minlength=n)),
+            (_DT, np.bincount(cell, weights=self.t[a:z] - self.start_us[b], minlength=n)),
+        )
+        for row, sums in rows:
+            if sign == 0.0:
+                plane[row] = sums
+            elif sign > 0.0:
+                plane[row] += sums
+            else:
+                plane[row] -= sums

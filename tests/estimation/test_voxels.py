@@ -84,6 +84,10 @@ def test_incremental_window_equals_voxelising_from_scratch(seed: int, n: int, pe
         np.testing.assert_array_equal(key_e[oe], key_g[og])
         for field in ("u", "v", "t_us", "polarity", "count"):
             np.testing.assert_allclose(getattr(got, field)[og], getattr(expected, field)[oe], rtol=0, atol=1e-6)
+        assert len(window) == inside.shape[0]
+        mixed, mixed_e = window.mixed_voxels(), expected.subset((expected.polarity > 0) & (expected.polarity < 1))
+        np.testing.assert_array_equal(np.sort(mixed.cell_t * 10_000 + mixed.cell_u * 100 + mixed.cell_v),
+                                      np.sort(mixed_e.cell_t * 10_000 + mixed_e.cell_u * 100 + mixed_e.cell_v))
 
 
 def test_events_outside_the_sensor_are_dropped_not_written_into_other_voxels() -> None:
