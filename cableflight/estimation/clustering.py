@@ -48,7 +48,9 @@ def connected_labels(n: int, i: IntArray, j: IntArray) -> IntArray:
     while i.size:
         np.minimum.at(parent, np.maximum(ri, rj), np.minimum(ri, rj))
         while True:
+            # Two jumps a check: a chain halves twice, and the check costs as much as a jump.
             jumped = parent[parent]
+            jumped = jumped[jumped]
             if (jumped == parent).all():
                 break
             parent = jumped
