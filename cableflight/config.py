@@ -128,6 +128,9 @@ class EstimatorConfig(_Section):
     # once it has been seen in the same place for confirm_updates updates in a row.
     reacquire_after: int = Field(default=10, ge=1)
     confirm_updates: int = Field(default=3, ge=1)
+    # Until the smoother is valid (and the pendulum started), the gate is centred on the median of the
+    # track's last prediction_median_of ends seen (1: the last end alone).
+    prediction_median_of: int = Field(default=5, ge=1)
     update_period_ms: float = Field(default=5.0, gt=0.0, le=100.0)
     bezier_order: int = Field(default=3, ge=2, le=12)
     bezier_points: int = Field(default=100, ge=4, le=2000)

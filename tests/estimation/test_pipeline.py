@@ -227,3 +227,25 @@ def test_the_pendulum_starts_afresh_after_the_cable_is_lost() -> None:
     _run(again, lost + [150] * 10, np.random.default_rng(6))
     assert again.last_prediction is not None  # tracking again...
     assert not again.pendulum.started  # ...a new track: the smoother predicts until it has lasted again
+
+
+def test_before_the_smoother_is_valid_one_short_end_does_not_move_the_gate() -> None:
+    """A young track (the smoother is valid only after 200 ms): the prediction is the median of the last
+    ends seen, so the first update that sees the walk stop 30 px short leaves it at the load; the
+    third in a row moves it there."""
+    est = CableEstimator(Config.model_validate({}))
+    rng, track, period = np.random.default_rng(7), AttitudeTrack.level(), est.update_period_us
+    ends, seen, predicted = [150] * 12 + [None] * 5 + [180] * 4, [], []
+    for k, v_end in enumerate(ends):
+        t_now = (k + 1) * period
+        events = make_events([], [], [], []) if v_end is None else _cable_events(t_now - period, t_now, v_end, rng)
+        estimate = est.update(events, t_now, track)
+        assert not estimate.valid
+        seen.append(est.last_measurement.v if est.last_measurement is not None else float("nan"))
+        predicted.append(est.last_prediction[1] if est.last_prediction is not None else float("nan"))
+    first = ends.index(180)
+    assert seen[first] == pytest.approx(180.0, abs=3.0)  # measured at once: the gate holds 40 px
+    assert predicted[first + 1] == pytest.approx(150.0, abs=3.0)
+    assert predicted[first + 3] == pytest.approx(180.0, abs=3.0)
+    # With prediction_median_of = 1 the prediction followed the short end at once (181 px).
+    assert est._median_end((0.0, 0.0), fresh=True) == (0.0, 0.0)  # a new track forgets the old ends
