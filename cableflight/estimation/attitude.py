@@ -52,7 +52,9 @@ class AttitudeTrack:
     def _rotation_at(self, t: float) -> FloatArray:
         """One time: a bisection and scalar trigonometry (the estimator asks twice per update)."""
         ts = self.t_us
-        k = int(np.searchsorted(ts, t, side="right"))
+        # Samples at or before t are those at or before floor(t) (the times are integers); searched with a
+        # float, the int64 times would be cast whole to float64 first (2 us a lookup, 0.4 with an int).
+        k = int(np.searchsorted(ts, math.floor(t) if math.isfinite(t) else t, side="right"))
         if k <= 0 or k >= ts.shape[0]:
             i = 0 if k <= 0 else ts.shape[0] - 1
             r, p, y = float(self.roll[i]), float(self.pitch[i]), float(self.yaw[i])
