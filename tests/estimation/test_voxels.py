@@ -66,7 +66,7 @@ def _stream(seed: int, n: int) -> np.ndarray:
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(0, 10_000), st.integers(1, 3000), st.integers(500, 9000))
+@given(st.integers(0, 10_000), st.integers(1, 3000), st.integers(500, 60_000))
 def test_incremental_window_equals_voxelising_from_scratch(seed: int, n: int, period_us: int) -> None:
     events = _stream(seed, n)
     window = VoxelWindow(SPEC)
@@ -88,6 +88,24 @@ def test_incremental_window_equals_voxelising_from_scratch(seed: int, n: int, pe
         mixed, mixed_e = window.mixed_voxels(), expected.subset((expected.polarity > 0) & (expected.polarity < 1))
         np.testing.assert_array_equal(np.sort(mixed.cell_t * 10_000 + mixed.cell_u * 100 + mixed.cell_v),
                                       np.sort(mixed_e.cell_t * 10_000 + mixed_e.cell_u * 100 + mixed_e.cell_v))
+
+
+def test_an_update_after_a_gap_longer_than_the_window_reuses_slots_exactly() -> None:
+    # Events enter before the old ones are expired: after a 70 ms gap the new chunk's bins take the slots
+    # the old chunks still hold, and both must come out as if voxelised from scratch.
+    events = _stream(11, 3000)
+    window, lo = VoxelWindow(SPEC), 0
+    for t_now in (5_000, 10_000, 15_000, 85_000, 90_000, 160_000, 200_000):
+        hi = int(np.searchsorted(events["t"], t_now, side="right"))
+        window.advance(events[lo:hi], t_now)
+        lo = hi
+        inside = events[(events["t"] > t_now - SPEC.window_us) & (events["t"] <= t_now)]
+        expected, got = voxelize(SPEC, inside), window.all_voxels()
+        assert len(window) == inside.shape[0] and len(got) == len(expected)
+        np.testing.assert_allclose(np.sort(got.t_us), np.sort(expected.t_us))
+        np.testing.assert_allclose(np.sort(got.count), np.sort(expected.count))
+        mixed = (expected.polarity > 0) & (expected.polarity < 1)
+        assert len(window.mixed_voxels()) == int(mixed.sum())
 
 
 def test_events_outside_the_sensor_are_dropped_not_written_into_other_voxels() -> None:
