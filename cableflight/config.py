@@ -158,10 +158,6 @@ class EstimatorConfig(_Section):
     pendulum_innovation_cap_deg: float = Field(default=2.0, gt=0.0, le=90.0)
     pendulum_damping_per_s: float = Field(default=0.2, ge=0.0)
     pendulum_lost_after: int = Field(default=40, ge=0)
-    # The share of those gains given to a detection's disagreement along its image line (where the walk
-    # ends, which ground texture and a quiet load end get wrong); across the line (the line's angle, fitted
-    # to the whole cable) the full gains.
-    pendulum_along_line_share: float = Field(default=0.5, gt=0.0, le=1.0)
     # No estimate (NaN) until the detections span this long (40 % of the 0.5 s the Bezier sees): a curve
     # through the first few is a guess (4.6 deg RMSE over the first 80 ms in the indoor scene).
     min_history_ms: float = Field(default=200.0, ge=0.0)

@@ -25,15 +25,6 @@ deg per measurement, 1 m/s^2 unmodelled): a cap of 1 or 4 deg, alpha 0.1, beta 0
 154, 155). On seeds 173-200, simulated after all this was chosen: 23 -> 27 of 28 (26 without the loss of
 lock), theta_L mean 1.52 -> 1.27 deg; seeds 173-215 in all 34 -> 39 of 43. The Bezier remains the
 estimate itself (the paper's smoother); this only predicts.
-
-A detection's error is not the same in every direction: the line's angle about the attachment point is
-fitted to the whole cable and seldom off by more than a degree, the end's place along the line is where
-a walk stopped and is off by tens of pixels when it runs over ground texture or stops short of a quiet
-load end. The part of the innovation within the sight plane (the camera centre and the cable: the end
-moving along its image line) is taken at along_line_share of the gains. At 0.5, outdoor seeds 1-255:
-both bounds 229 -> 233 (102, 166, 186, 212, 232, 241 mended; 31, 196 broken; 133, 213 and 216, failing
-before, 2.2-3.0 -> 5.3-6.2 deg), theta_L mean 1.307 -> 1.312; at 0.25, 1-235: 211 -> 210. On seeds
-236-255, simulated after 0.5 was chosen: 18 -> 19 of 20, theta_L mean 1.236 -> 1.220.
 """
 
 from __future__ import annotations
@@ -68,7 +59,6 @@ class PendulumSettings:
     innovation_cap_rad: float
     damping_per_s: float  # air drag on the load, as a rate
     lost_after: int  # this many capped innovations in a row: the track has lost lock and stops (0: never)
-    along_line_share: float  # the gains' share for the innovation within the sight plane (see observe)
     period_s: float  # the estimator's update period, the filter's nominal sample time
 
 
@@ -101,15 +91,8 @@ class PendulumTrack:
         """Forget the state (the cable is lost: the next track starts afresh)."""
         self._n = None
 
-    def observe(self, t_us: int, n_W: FloatArray, z_B: FloatArray, sight_normal_W: FloatArray | None = None) -> None:
-        """Propagate to a measurement's time and correct by its direction (z_B: the thrust axis in W).
-
-        sight_normal_W is the normal of the plane through the camera centre and the measured cable: the
-        innovation's part within that plane (the end's place along its image line, which a walk over
-        ground texture or one stopped short of a quiet load end gets wrong by tens of pixels) is taken
-        at along_line_share of the gains, the part across it (the line's angle, fitted to the whole
-        cable) at the full gains. The cap and the loss of lock see the whole innovation.
-        """
+    def observe(self, t_us: int, n_W: FloatArray, z_B: FloatArray) -> None:
+        """Propagate to a measurement's time and correct by its direction (z_B: the thrust axis in W)."""
         if self._n is None or t_us <= self._t_us:
             return
         s = self.settings
@@ -124,8 +107,6 @@ class PendulumTrack:
                 return
         else:
             self._capped_in_a_row = 0
-        if sight_normal_W is not None and s.along_line_share != 1.0:
-            innovation = _shrunk_within(innovation, _vec(sight_normal_W), s.along_line_share)
         n = _normalized(_plus(n, s.position_gain, innovation))
         n_dot = _capped(_tangent(n, _plus(n_dot, s.rate_gain / s.period_s, innovation)))
         self._n, self._n_dot, self._t_us = n, n_dot, t_us
@@ -188,15 +169,6 @@ def _normalized(a: Vec) -> Vec:
 def _tangent(n: Vec, x: Vec) -> Vec:
     """x without its component along the unit vector n."""
     return _plus(x, -_dot(n, x), n)
-
-
-def _shrunk_within(x: Vec, normal: Vec, share: float) -> Vec:
-    """x with its part within the plane of the given normal scaled by share (a zero normal: all of x)."""
-    size2 = _dot(normal, normal)
-    if size2 <= 0.0:
-        return _scaled(x, share)
-    across = _scaled(normal, _dot(x, normal) / size2)
-    return _plus(across, share, _plus(x, -1.0, across))
 
 
 def _capped(rate: Vec) -> Vec:

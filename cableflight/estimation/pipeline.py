@@ -142,7 +142,6 @@ class CableEstimator:
         )
         self._attach_h = self.geometry.attach_pixel_homogeneous()
         self._p_C = self.geometry.p_B @ self.geometry.R_BC
-        self._p_B = tuple(float(x) for x in self.geometry.p_B)  # camera centre from the attachment
         cam = self.geometry.camera
         self._focal, self._centre = np.array([cam.fx, cam.fy]), np.array([cam.cx, cam.cy])
         self.history = DetectionHistory(est.bezier_points)
@@ -164,7 +163,6 @@ class CableEstimator:
                 innovation_cap_rad=math.radians(est.pendulum_innovation_cap_deg),
                 damping_per_s=est.pendulum_damping_per_s,
                 lost_after=est.pendulum_lost_after,
-                along_line_share=est.pendulum_along_line_share,
                 period_s=est.update_period_ms / 1000.0,
             )
         )
@@ -384,14 +382,7 @@ class CableEstimator:
         R_WB = attitude.rotation(m.t_us)
         n_W = R_WB @ n_B
         self.history.append(m.t_us, n_W, quality)
-        self.pendulum.observe(m.t_us, n_W, R_WB[:, 2], R_WB @ self._sight_plane_normal(n_B))
-
-    def _sight_plane_normal(self, n_B: FloatArray) -> FloatArray:
-        """Normal (in B) of the plane through the camera centre and the cable along n_B: moving the end
-        along its image line turns n_B in this plane; across the line, out of it."""
-        px, py, pz = self._p_B
-        nx, ny, nz = float(n_B[0]), float(n_B[1]), float(n_B[2])
-        return np.array([py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx])
+        self.pendulum.observe(m.t_us, n_W, R_WB[:, 2])
 
     def _in_camera(self, n_W: FloatArray, R_WB: FloatArray) -> FloatArray:
         """The load end in C for cable directions in W (rows), the vehicle posed at R_WB."""

@@ -16,7 +16,7 @@ UP = np.array([0.0, 0.0, 1.0])
 def _settings(**overrides: float) -> PendulumSettings:
     values: dict[str, float] = dict(
         length_m=LENGTH_M, position_gain=0.05, rate_gain=0.002, innovation_cap_rad=math.radians(2.0),
-        damping_per_s=0.0, period_s=0.005, lost_after=0, along_line_share=1.0,
+        damping_per_s=0.0, period_s=0.005, lost_after=0,
     )
     values.update(overrides)
     return PendulumSettings(**values)  # type: ignore[arg-type]
@@ -84,23 +84,6 @@ def test_a_jump_moves_the_prediction_by_at_most_the_gain_times_the_cap() -> None
     track.observe(5_000, _at(1.0), UP)
     small = track.direction_at(5_000, UP)
     assert small is not None and math.isclose(_angle_deg(small, down), 0.05 * 1.0, rel_tol=0.02)
-
-
-def test_a_disagreement_along_the_image_line_is_taken_at_its_share() -> None:
-    """The sight plane holds straight down and +x: a measurement 1 deg towards +x (the end further along
-    its image line) moves the prediction by the share of the gain, one 1 deg towards +y (across the
-    line) by the whole gain; the cap still sees the whole innovation."""
-    down, plane_normal = _at(0.0), np.array([0.0, 1.0, 0.0])
-    moved = {}
-    for name, seen in (("along", _at(1.0)), ("across", _at(0.0, 1.0)), ("jump", _at(20.0))):
-        track = PendulumTrack(_settings(along_line_share=0.5, lost_after=1))
-        track.start(0, down, np.zeros(3))
-        track.observe(5_000, seen, UP, plane_normal)
-        after = track.direction_at(5_000, UP)
-        moved[name] = _angle_deg(after, down) if after is not None else None
-    assert math.isclose(moved["along"], 0.5 * 0.05 * 1.0, rel_tol=0.02)
-    assert math.isclose(moved["across"], 0.05 * 1.0, rel_tol=0.02)
-    assert moved["jump"] is None  # capped once with lost_after = 1: lock lost, whatever its direction
 
 
 def test_corrections_pull_a_wrong_start_onto_the_measured_swing() -> None:
