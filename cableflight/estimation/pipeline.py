@@ -263,7 +263,7 @@ class CableEstimator:
         0.29 s, theta_L 21 deg off until 0.61 s). A median of 5 keeps the gate at the load through a
         run of two such ends; on outdoor seeds 1-215 both bounds held on 196 (195 with the last end;
         a median of 3 or 9: 196, 195). On seeds 216-235 and 256-285, simulated after it was chosen, the
-        same 44 of 50 pass with and without it: it mends a failure that is rare, and costs nothing.
+        same 44 of 50 pass with and without it: it mends a failure that is rare, for 1 us an update.
         """
         if fresh:
             self._ends_seen.clear()  # a new track: the old one's ends are elsewhere
