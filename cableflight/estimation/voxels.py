@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -167,7 +168,7 @@ class VoxelWindow:
                 continue  # no event in this bin: the chunk holds nothing there
             slot = (chunk.first_bin + b) % self.spec.slots
             self._slot_bin[slot] = chunk.first_bin + b
-            chunk.sums_into(self._plane_of(slot), b, 0, len(chunk.t), 1.0 if self._holders[slot] else 0.0)
+            chunk.sums_into(self._plane_of(slot), b, 0, len(chunk.t), "add" if self._holders[slot] else "over")
             self._holders[slot] += 1
 
     def _expire(self, oldest_kept: int) -> None:
@@ -193,7 +194,7 @@ class VoxelWindow:
             if last_in_bin and self._holders[slot] == 1:
                 plane.fill(0.0)  # what is left there is exactly these events' sums
             else:
-                chunk.sums_into(plane, b, lo, hi, -1.0)
+                chunk.sums_into(plane, b, lo, hi, "subtract")
             if last_in_bin:
                 self._holders[slot] -= 1
         chunk.start = end
@@ -249,6 +250,7 @@ def _on_sensor(
 # small so float64 sums of integers stay exact: an event leaving the window takes back exactly what it added).
 _COUNT, _ON, _X, _Y, _DT = range(5)
 _SUMS = 5
+SumInto = Literal["over", "add", "subtract"]
 
 
 class _Chunk:
@@ -275,8 +277,8 @@ class _Chunk:
         self.cell = (column * spec.grid_v + y // spec.voxel_v).astype(np.intp)
         self.start = 0
 
-    def sums_into(self, plane: FloatArray, b: int, lo: int, hi: int, sign: float) -> None:
-        """Events lo:hi of bin b summed into a plane: written over it (sign 0), added (1), subtracted (-1).
+    def sums_into(self, plane: FloatArray, b: int, lo: int, hi: int, how: SumInto) -> None:
+        """Events lo:hi of bin b summed into a plane: written over it, added to it or subtracted from it.
 
         A bincount per row, no scatter. Writing over a plane no other chunk holds events in saves
         reading it back.
@@ -291,9 +293,9 @@ class _Chunk:
             (_DT, np.bincount(cell, weights=self.t[a:z] - self.start_us[b], minlength=n)),
         )
         for row, sums in rows:
-            if sign == 0.0:
+            if how == "over":
                 plane[row] = sums
-            elif sign > 0.0:
+            elif how == "add":
                 plane[row] += sums
             else:
                 plane[row] -= sums
