@@ -14,8 +14,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from cableflight.frames import euler_zyx
-from cableflight.sim.pendulum import GRAVITY_M_S2
+from cableflight.frames import GRAVITY_M_S2, euler_zyx
 
 __all__ = ["HoverAt", "VehicleMotion", "WanderingFlight"]
 

@@ -15,7 +15,7 @@ import numpy.typing as npt
 
 from cableflight.frames import GRAVITY_M_S2
 
-__all__ = ["GRAVITY_M_S2", "PendulumState", "step_pendulum"]
+__all__ = ["PendulumState", "step_pendulum"]
 
 FloatArray = npt.NDArray[np.float64]
 _G_W = np.array([0.0, 0.0, -GRAVITY_M_S2])

@@ -3,8 +3,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cableflight.frames import cable_vector
-from cableflight.sim.pendulum import GRAVITY_M_S2, PendulumState, step_pendulum
+from cableflight.frames import GRAVITY_M_S2, cable_vector
+from cableflight.sim.pendulum import PendulumState, step_pendulum
 
 
 def _still(t: float) -> np.ndarray:
