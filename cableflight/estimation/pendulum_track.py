@@ -82,7 +82,8 @@ class PendulumTrack:
         return self._n is not None
 
     def start(self, t_us: int, n_W: FloatArray, n_W_dot: FloatArray) -> None:
-        """Take the state from the smoother (a settled track's direction and rate)."""
+        """Take the state: a direction and a rate (the estimator starts it at rest, see
+        CableEstimator._start_pendulum)."""
         n = _normalized(_vec(n_W))
         self._n, self._n_dot, self._t_us = n, _capped(_tangent(n, _vec(n_W_dot))), t_us
         self._capped_in_a_row = 0

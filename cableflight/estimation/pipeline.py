@@ -270,6 +270,22 @@ class CableEstimator:
         self._ends_seen.append(seen)
         return median(e[0] for e in self._ends_seen), median(e[1] for e in self._ends_seen)
 
+    def _start_pendulum(self, t_now_us: int, n_W: FloatArray) -> None:
+        """Start the pendulum from the smoother's direction, at rest.
+
+        The smoother's rate is the least reliable thing a young track gives: its history mixes the
+        load's ends with short walks and ground texture in line, and a jump between them reads as a
+        fast swing. When the pendulum starts (about 0.22 s into an outdoor scene) the smoother's rate
+        was 45-550 px/s over 15 seeds, median 150 (seed 327: 360, seed 322: 550; Eq. 8 bounds each axis at
+        500). Started with it the pendulum swung away on its own and the gate followed it (seed 327 at
+        0.2-0.6 s: the prediction ran 110 px away from the load, theta_L up to 23 deg off; 3.94 -> 1.66
+        deg). At rest it stays where the smoother put it and the corrections give it its swing (the
+        outdoor loads are released 4-8 deg out, so the swing is slow at first). Outdoor seeds 1-300,
+        both bounds: 272 -> 275; seeds 301-330, simulated before it was tried: 22 -> 24 of 30. Indoor
+        identical. A restart after the pendulum lost lock starts at rest too.
+        """
+        self.pendulum.start(t_now_us, n_W, np.zeros(3))
+
     def _track_lasted(self) -> bool:
         """The track has lasted pendulum_after detections: the smoother's state may start the pendulum."""
         after = self.config.estimator.pendulum_after
@@ -432,7 +448,7 @@ class CableEstimator:
         phi, theta, phi_dot, theta_dot = cable_state(n_W, n_W_dot)
         valid = all(math.isfinite(x) for x in (phi, theta, phi_dot, theta_dot))
         if valid and detected and not self.pendulum.started and self._track_lasted():
-            self.pendulum.start(t_now_us, n_W, n_W_dot)
+            self._start_pendulum(t_now_us, n_W)
         return CableEstimate(
             t_now_us, float(phi), float(theta), float(phi_dot), float(theta_dot), fit.u, fit.v,
             detected, valid, candidates, cluster,

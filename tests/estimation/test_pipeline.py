@@ -218,6 +218,31 @@ def test_once_the_track_has_lasted_the_pendulum_predicts_where_the_cable_is() ->
     assert not off.pendulum.started
 
 
+def test_the_pendulum_starts_at_rest_whatever_rate_the_smoother_has() -> None:
+    """A young track whose end jumped 15 px before the pendulum starts: the smoother reads a swing into
+    the jump, the pendulum does not take it. Its prediction 100 ms on has moved only as a pendulum
+    released at rest 5 deg out does (g / l sin 5 deg t^2 / 2 = 0.15 deg), not at the smoother's rate."""
+    rng = np.random.default_rng(7)
+    est = CableEstimator(Config.model_validate({}))
+    track, period = AttitudeTrack.level(), est.update_period_us
+    ends = [150] * 25 + [165] * 40
+    for k, v_end in enumerate(ends):
+        t_now = (k + 1) * period
+        estimate = est.update(_cable_events(t_now - period, t_now, v_end, rng), t_now, track)
+        if est.pendulum.started:
+            break
+    assert est.pendulum.started and estimate.valid
+    smoother_rate = float(np.hypot(estimate.phi_L_dot, estimate.theta_L_dot))
+    assert abs(estimate.u_L - 173.0) < 2.0 and np.degrees(smoother_rate) * 0.1 > 1.0
+    z_B = np.array([0.0, 0.0, 1.0])
+    now, later = est.pendulum.direction_at(t_now, z_B), est.pendulum.direction_at(t_now + 100_000, z_B)
+    assert now is not None and later is not None
+    out_deg = np.degrees(np.arccos(-now[2]))
+    fall_deg = np.degrees(0.5 * 9.80665 / 1.7 * np.sin(np.radians(out_deg)) * 0.1**2)
+    assert 4.0 < out_deg < 6.0
+    assert np.degrees(np.arccos(min(1.0, float(now @ later)))) == pytest.approx(fall_deg, rel=0.15)
+
+
 def test_the_pendulum_starts_afresh_after_the_cable_is_lost() -> None:
     lost = [150] * 80 + [None] * 20
     est = CableEstimator(Config.model_validate({}))
