@@ -287,7 +287,7 @@ class CableEstimator:
         self.pendulum.start(t_now_us, n_W, np.zeros(3))
 
     def _track_lasted(self) -> bool:
-        """The track has lasted pendulum_after detections: the smoother's state may start the pendulum."""
+        """The track has lasted pendulum_after detections: the smoother's direction may start the pendulum."""
         after = self.config.estimator.pendulum_after
         return 0 < after <= self._track_length
 
