@@ -151,10 +151,10 @@ class EstimatorConfig(_Section):
     # wrong ends then moves it by at most position gain x cap per update; the Bezier's value, used before
     # that and with pendulum_after = 0, follows them within a few updates. pendulum_lost_after capped
     # innovations in a row (200 ms at 40) mean the pendulum has lost lock (a wrong start, a swing it does
-    # not model): it starts again from the smoother.
+    # not model): it starts again, at rest, from the smoother's direction.
     pendulum_after: int = Field(default=20, ge=0)
     pendulum_position_gain: float = Field(default=0.05, gt=0.0, le=1.0)
-    pendulum_rate_gain: float = Field(default=0.002, ge=0.0, le=1.0)
+    pendulum_rate_gain: float = Field(default=0.001, ge=0.0, le=1.0)
     pendulum_innovation_cap_deg: float = Field(default=2.0, gt=0.0, le=90.0)
     pendulum_damping_per_s: float = Field(default=0.2, ge=0.0)
     pendulum_lost_after: int = Field(default=40, ge=0)

@@ -23,8 +23,12 @@ seed 40: 2.3 px (the Bezier) against 1.3 px. The gains are first choices from th
 deg per measurement, 1 m/s^2 unmodelled): a cap of 1 or 4 deg, alpha 0.1, beta 0.005 or no damping gave
 152, 149, 152, 150 and 154 seeds. Losing lock after 40 capped updates: 156 (10, 20, 60, 80: 147, 150,
 154, 155). On seeds 173-200, simulated after all this was chosen: 23 -> 27 of 28 (26 without the loss of
-lock), theta_L mean 1.52 -> 1.27 deg; seeds 173-215 in all 34 -> 39 of 43. The Bezier remains the
-estimate itself (the paper's smoother); this only predicts.
+lock), theta_L mean 1.52 -> 1.27 deg; seeds 173-215 in all 34 -> 39 of 43. Since it starts at rest
+(CableEstimator._start_pendulum) the swing it carries is what the corrections put into its rate, and
+a run of wrong ends puts in a swing the load does not have: beta 0.001 instead of 0.002 gave 317
+against 314 of seeds 1-350 (0.0005: 1-100 97 -> 95; 0.004: 97 -> 95), the largest phi_L 3.37 -> 1.61
+deg, and on seeds 351-380, simulated after it was chosen, 26 of 30 either way (theta_L mean 1.432 ->
+1.421). The Bezier remains the estimate itself (the paper's smoother); this only predicts.
 """
 
 from __future__ import annotations
