@@ -281,8 +281,9 @@ class CableEstimator:
         0.2-0.6 s: the prediction ran 110 px away from the load, theta_L up to 23 deg off; 3.94 -> 1.66
         deg). At rest it stays where the smoother put it and the corrections give it its swing (the
         outdoor loads are released 4-8 deg out, so the swing is slow at first). Outdoor seeds 1-300,
-        both bounds: 272 -> 275; seeds 301-330, simulated before it was tried: 22 -> 24 of 30. Indoor
-        identical. A restart after the pendulum lost lock starts at rest too.
+        both bounds: 272 -> 275; seeds 301-330, simulated before it was tried: 22 -> 24 of 30; 331-350
+        and 351-380, simulated after: 15 -> 15 of 20, 25 -> 26 of 30. Indoor identical. A restart
+        after the pendulum lost lock starts at rest too.
         """
         self.pendulum.start(t_now_us, n_W, np.zeros(3))
 

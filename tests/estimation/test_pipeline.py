@@ -13,6 +13,7 @@ from cableflight.estimation.pipeline import CableEstimator
 from cableflight.estimation.reference import reference_estimator
 from cableflight.estimation.report import TRUTH_HEADER, accuracy
 from cableflight.events import make_events
+from cableflight.frames import GRAVITY_M_S2
 from cableflight.sim.scenes import SimulatedScene
 
 
@@ -238,7 +239,7 @@ def test_the_pendulum_starts_at_rest_whatever_rate_the_smoother_has() -> None:
     now, later = est.pendulum.direction_at(t_now, z_B), est.pendulum.direction_at(t_now + 100_000, z_B)
     assert now is not None and later is not None
     out_deg = np.degrees(np.arccos(-now[2]))
-    fall_deg = np.degrees(0.5 * 9.80665 / 1.7 * np.sin(np.radians(out_deg)) * 0.1**2)
+    fall_deg = np.degrees(0.5 * GRAVITY_M_S2 / est.pendulum.settings.length_m * np.sin(np.radians(out_deg)) * 0.1**2)
     assert 4.0 < out_deg < 6.0
     assert np.degrees(np.arccos(min(1.0, float(now @ later)))) == pytest.approx(fall_deg, rel=0.15)
 
