@@ -12,7 +12,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -34,6 +34,7 @@ class FlightLog:
         self._clock = clock
         self._stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         self._index = 0
+        self._opened: list[Path] = []
         self._file: IO[str] | None = None
         self._bytes = 0
         self._last_flush = self._last_sync = clock()
@@ -44,6 +45,11 @@ class FlightLog:
     def path(self) -> Path:
         return self._name(self._index)
 
+    @property
+    def files(self) -> list[Path]:
+        """The files this log has written, oldest first (the directory may hold other flights' too)."""
+        return [p for p in self._opened if p.exists()]
+
     def _name(self, index: int) -> Path:
         return self.directory / f"flight-{self._stamp}-{index:03d}.jsonl"
 
@@ -52,6 +58,7 @@ class FlightLog:
             self._close_file()
         _, self._index = free_name(self._name, self._index + 1)
         self._file = self.path.open("x", encoding="utf-8", buffering=1 << 16)
+        self._opened.append(self.path)
         self._bytes = 0
         if self.keep_bytes is not None:
             prune_oldest(self.directory, "flight-*.jsonl", self.keep_bytes, {self.path})
@@ -124,10 +131,10 @@ class LogContents:
     files: list[Path]
 
 
-def read_flight_log(path: Path) -> LogContents:
-    """Every record of every file in a directory (or of one file), in order; cut or corrupt lines are skipped
-    and counted."""
-    files = sorted(path.glob("flight-*.jsonl")) if path.is_dir() else [path]
+def read_flight_log(path: Path | Sequence[Path]) -> LogContents:
+    """Every record of every file in a directory (or of one file, or of the files given), in order; cut or
+    corrupt lines are skipped and counted."""
+    files = list(path) if not isinstance(path, Path) else _log_files(path)
     records, skipped = [], 0
     for file in files:
         for line in _lines(file):
@@ -136,6 +143,11 @@ def read_flight_log(path: Path) -> LogContents:
             except json.JSONDecodeError:
                 skipped += 1
     return LogContents(records, skipped, files)
+
+
+def _log_files(path: Path) -> list[Path]:
+    """A directory's flight-log files in order, or the one file named."""
+    return sorted(path.glob("flight-*.jsonl")) if path.is_dir() else [path]
 
 
 def _lines(path: Path) -> Iterator[str]:

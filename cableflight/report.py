@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,13 +36,18 @@ class FlightRecords:
         return self.by_kind.get(name, [])
 
 
-def load_records(log: Path) -> FlightRecords:
-    """A log directory (every file in it) or one log file; InputFileError when there is nothing to read."""
-    if not log.exists():
-        raise InputFileError(f"{log}: no such flight log (a directory of flight-*.jsonl or one such file)")
+def load_records(log: Path | Sequence[Path]) -> FlightRecords:
+    """A log directory (every file in it), one log file or the files of one flight; InputFileError when
+    there is nothing to read."""
+    paths = [log] if isinstance(log, Path) else list(log)
+    if not paths:
+        raise InputFileError("no flight-log files to report on")
+    for path in paths:
+        if not path.exists():
+            raise InputFileError(f"{path}: no such flight log (a directory of flight-*.jsonl or one such file)")
     contents = read_flight_log(log)
     if not contents.records:
-        raise InputFileError(f"{log}: no flight-log records")
+        raise InputFileError(f"{', '.join(str(p) for p in paths)}: no flight-log records")
     by_kind: dict[str, list[dict[str, Any]]] = {}
     for record in contents.records:
         by_kind.setdefault(str(record.get("kind")), []).append(record)
@@ -136,7 +142,7 @@ def _rmse_deg(est: FloatArray, truth: FloatArray, windows: list[tuple[float, flo
     return {k: round(float(np.degrees(np.sqrt(np.mean(v**2)))), 3) for k, v in errors.items()}
 
 
-def write_report(log: Path, out: Path) -> dict[str, Any]:
+def write_report(log: Path | Sequence[Path], out: Path) -> dict[str, Any]:
     rec = load_records(log)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(rec)

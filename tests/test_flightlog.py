@@ -75,3 +75,18 @@ def test_old_logs_are_deleted_past_the_keep_size_but_never_the_current(tmp_path:
     tiny = FlightLog(tmp_path / "tiny", max_bytes=100, keep_bytes=1)
     tiny.write("only", text="y" * 50)
     assert tiny.path.exists()
+
+
+def test_a_log_knows_its_own_files_among_other_flights(tmp_path: Path) -> None:
+    """A directory holds every flight's files; a log's `files` are its own (rotations included), and
+    reading just those gives just its records."""
+    earlier = FlightLog(tmp_path)
+    earlier.write("earlier", n=0)
+    earlier.close()
+    log = FlightLog(tmp_path, max_bytes=500)
+    for i in range(40):
+        log.write("telemetry", i=i)
+    log.close()
+    assert len(log.files) > 2 and earlier.path not in log.files and log.files == sorted(log.files)
+    assert {r["kind"] for r in read_flight_log(log.files).records} == {"telemetry"}
+    assert len(read_flight_log(tmp_path).files) == len(log.files) + 1

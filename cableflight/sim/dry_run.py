@@ -137,7 +137,10 @@ class DryRun:
                 sitl.wait(5.0)
             if sitl.poll() is None:
                 sitl.kill()
-        summary = write_report(self.out / "logs", self.out / "report")
+        # This flight's files only: a directory used before holds earlier flights' logs too, and a report
+        # over all of them added their waypoints and mixed their errors into this one's.
+        assert self.daemon is not None
+        summary = write_report(self.daemon.flightlog.files, self.out / "report")
         summary["final_state"] = final.value
         return summary
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cableflight.flightlog import read_flight_log
+from cableflight.flightlog import FlightLog, read_flight_log
 from cableflight.mission.files import write_plan
 from cableflight.sim.dry_run import leg_mission
 
@@ -21,6 +21,11 @@ def test_the_dry_run_flies_a_short_mission_and_reports_it(tmp_path: Path) -> Non
     plan = tmp_path / "hop.plan"
     write_plan(leg_mission(east_m=4.0, height_m=3.0), plan)
     out = tmp_path / "run"
+    # A directory used before: an earlier flight's log stays, and the report is about this flight only.
+    earlier = FlightLog(out / "logs")
+    for index in range(3):
+        earlier.write("waypoint", index=index, position=[9.0, 9.0, 3.0])
+    earlier.close()
     run = subprocess.run([sys.executable, "-m", "cableflight", "--log-level", "warning", "sim", "--mission", str(plan),
                           "--out", str(out), "--timeout", "150"],
                          capture_output=True, text=True, timeout=240, cwd=ROOT, check=False)
@@ -38,7 +43,9 @@ def test_the_dry_run_flies_a_short_mission_and_reports_it(tmp_path: Path) -> Non
     for plot in ("trajectory", "cable", "commands", "latency", "states"):
         assert (out / "report" / f"{plot}.png").stat().st_size > 10_000
 
-    log = read_flight_log(out / "logs")
+    assert earlier.path.exists()
+    [this_flight] = [f for f in sorted((out / "logs").glob("flight-*.jsonl")) if f != earlier.path]
+    log = read_flight_log(this_flight)
     assert log.skipped_lines == 0
     [reached] = [r for r in log.records if r["kind"] == "waypoint"]
     np.testing.assert_allclose(reached["position"], [4.0, 0.0, 3.0], atol=0.35)
