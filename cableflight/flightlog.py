@@ -134,7 +134,7 @@ class LogContents:
 def read_flight_log(path: Path | Sequence[Path]) -> LogContents:
     """Every record of every file in a directory (or of one file, or of the files given), in order; cut or
     corrupt lines are skipped and counted."""
-    files = list(path) if not isinstance(path, Path) else _log_files(path)
+    files = _log_files(path) if isinstance(path, Path) else list(path)
     records, skipped = [], 0
     for file in files:
         for line in _lines(file):

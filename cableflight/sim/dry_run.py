@@ -121,7 +121,6 @@ class DryRun:
         self.config = config.model_copy(update={"daemon": daemon_cfg})
         self.mission, self.out, self.timeout_s, self.sitl_args = mission, out, timeout_s, sitl_args
         self.port = free_port()
-        self.daemon: Daemon | None = None
 
     def run(self) -> dict[str, Any]:
         self.out.mkdir(parents=True, exist_ok=True)
@@ -130,7 +129,7 @@ class DryRun:
         sitl = start_sitl(self.port, self.mission.home, self.out / "config.toml", self.out / "sitl.log",
                           self.sitl_args)
         try:
-            final = asyncio.run(self._fly())
+            daemon = asyncio.run(self._fly())
         finally:
             sitl.terminate()
             with contextlib.suppress(subprocess.TimeoutExpired):
@@ -139,15 +138,14 @@ class DryRun:
                 sitl.kill()
         # This flight's files only: a directory used before holds earlier flights' logs too, and a report
         # over all of them added their waypoints and mixed their errors into this one's.
-        assert self.daemon is not None
-        summary = write_report(self.daemon.flightlog.files, self.out / "report")
-        summary["final_state"] = final.value
+        summary = write_report(daemon.flightlog.files, self.out / "report")
+        summary["final_state"] = daemon.state.value
         return summary
 
-    async def _fly(self) -> FlightState:
+    async def _fly(self) -> Daemon:
+        """Fly the mission; the daemon once it has stopped (its state and its flight log's files)."""
         daemon = Daemon(self.config, self.mission, connect=f"tcp:127.0.0.1:{self.port}", auto_start=True,
                         state_dir=self.out, operator_socket=self.out / "operator.sock")
-        self.daemon = daemon
         async with asyncio.TaskGroup() as tg:
             tg.create_task(daemon.run(), name="daemon")
             try:
@@ -158,4 +156,4 @@ class DryRun:
                 log.error("sim_timeout", state=daemon.state.value, timeout_s=self.timeout_s)
             finally:
                 daemon.stop()
-        return daemon.state
+        return daemon
