@@ -139,6 +139,9 @@ class Daemon:
                        if d.source == "sim" else None)
         self.source: EventSource = make_source(config, self.intake, self.camera)
         self.control = ControlLoop(make_nmpc(config.nmpc.backend, spec_from_config(config)), d.nmpc_deadline_ms / 1e3)
+        # The failures in a row as of the last step whose answer the loop has taken: the control loop's own
+        # counter moves inside the solver thread, before that step's command is logged or acted on.
+        self.nmpc_failures_in_row = 0
         self.tension_N = d.tension_N if d.tension_N is not None else config.cable.load_mass_kg * GRAVITY
         self._step_times = (math.nan, math.nan, math.nan)  # the last step's estimate collected, start, end
         self.limits = limits_from_config(config.failsafe)
@@ -403,6 +406,7 @@ class Daemon:
             solve_s = await asyncio.to_thread(self.control.warm_up, x, target, yaw, tension)
             log.info("nmpc_warmed_up", last_solve_ms=round(1000 * solve_s, 2))
         out = await asyncio.to_thread(self.control.step, time.monotonic(), x, cable, mode, target, yaw, tension)
+        self.nmpc_failures_in_row = out.failures_in_row
         if not may_stream(self.state, self.vehicle):
             return  # the state changed during the solve: this answer goes nowhere
         self._step_times = (collected_s, step_s, time.monotonic())
@@ -652,7 +656,7 @@ class Daemon:
             estimate_age_s=now - view.latest_s, estimate_quality=view.quality(),
             cable_angle_rad=view.sustained_angle(now),
             camera_ok=self.source.healthy(), estimator_ok=self._worker_ok(now),
-            nmpc_failures_in_row=self.control.failures_in_row,
+            nmpc_failures_in_row=self.nmpc_failures_in_row,
             autopilot_silent_s=silent,
             battery_pct=tm.battery_remaining_pct, predicted_load_in_fence=self.predicted_load_in_fence)
 
