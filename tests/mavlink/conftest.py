@@ -30,10 +30,15 @@ class Rig:
     autopilot: Autopilot
 
     async def until(self, condition: Callable[[], bool], sim_s: float, what: str) -> None:
-        """Wait until condition() holds, for at most sim_s of simulated time."""
-        deadline = time.monotonic() + sim_s / self.server.speedup + 2.0
+        """Wait until condition() holds, for at most sim_s of simulated time.
+
+        Counted on the simulation's clock: on a busy machine the simulation runs slower than SPEEDUP
+        times the wall clock (a landing from 8 m timed out at 10 s of wall time beside two busy
+        processes). The wall-clock bound only catches a simulation that has stopped."""
+        sim_deadline = self.vehicle.now_s + sim_s
+        wall_deadline = time.monotonic() + 4.0 * sim_s / self.server.speedup + 10.0
         while not condition():
-            if time.monotonic() > deadline:
+            if self.vehicle.now_s > sim_deadline or time.monotonic() > wall_deadline:
                 raise AssertionError(f"timed out waiting for {what}")
             await asyncio.sleep(0.005)
 
