@@ -28,7 +28,13 @@ lock), theta_L mean 1.52 -> 1.27 deg; seeds 173-215 in all 34 -> 39 of 43. Since
 a run of wrong ends puts in a swing the load does not have: beta 0.001 instead of 0.002 gave 317
 against 314 of seeds 1-350 (0.0005: 1-100 97 -> 95; 0.004: 97 -> 95), the largest phi_L 3.37 -> 1.61
 deg, and on seeds 351-380, simulated after it was chosen, 26 of 30 either way (theta_L mean 1.432 ->
-1.421). The Bezier remains the estimate itself (the paper's smoother); this only predicts.
+1.421).
+
+Once started it is also the estimate (CableEstimator._estimate), not only the prediction: the Bezier,
+the paper's smoother, reads a swing into every jump between a wrong end and the load (its rates were
+off by 20-34 deg/s RMS outdoors) and follows a run of wrong ends, while the pendulum moves by its capped
+correction. Outdoor seeds 1-12 and 36-213 (24; 13 of them failing before): both bounds 11 -> 19, theta_L
+mean 2.15 -> 1.36 deg, none lost; theta_L rate RMSE 22-34 -> 2.6-5.6 deg/s on the failing ones.
 """
 
 from __future__ import annotations
@@ -121,6 +127,14 @@ class PendulumTrack:
         if self._n is None:
             return None
         return np.array(self._propagated(t_us, z_B)[0])
+
+    def state_at(self, t_us: int, z_B: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+        """The cable direction and its rate at t_us, carried on from the last correction, or None
+        before start."""
+        if self._n is None:
+            return None
+        n, n_dot = self._propagated(t_us, z_B)
+        return np.array(n), np.array(n_dot)
 
     def _propagated(self, t_us: int, z_B: FloatArray) -> tuple[Vec, Vec]:
         """Semi-implicit Euler steps from the state's time to t_us, the thrust axis held at z_B.
