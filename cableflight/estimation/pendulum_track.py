@@ -85,11 +85,17 @@ class PendulumTrack:
         self._n_dot: Vec = (0.0, 0.0, 0.0)
         self._t_us = 0
         self._capped_in_a_row = 0
+        self._corrections = 0
 
     @property
     def started(self) -> bool:
         """Whether the track holds a state to predict from."""
         return self._n is not None
+
+    @property
+    def corrections(self) -> int:
+        """Measurements taken since the last start (0 when stopped)."""
+        return self._corrections if self._n is not None else 0
 
     def start(self, t_us: int, n_W: FloatArray, n_W_dot: FloatArray) -> None:
         """Take the state: a direction and a rate (the estimator starts it at rest, see
@@ -97,6 +103,7 @@ class PendulumTrack:
         n = _normalized(_vec(n_W))
         self._n, self._n_dot, self._t_us = n, _capped(_tangent(n, _vec(n_W_dot))), t_us
         self._capped_in_a_row = 0
+        self._corrections = 0
 
     def stop(self) -> None:
         """Forget the state (the cable is lost: the next track starts afresh)."""
@@ -118,6 +125,7 @@ class PendulumTrack:
                 return
         else:
             self._capped_in_a_row = 0
+        self._corrections += 1
         n = _normalized(_plus(n, s.position_gain, innovation))
         n_dot = _capped(_tangent(n, _plus(n_dot, s.rate_gain / s.period_s, innovation)))
         self._n, self._n_dot, self._t_us = n, n_dot, t_us

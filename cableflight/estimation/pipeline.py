@@ -454,10 +454,8 @@ class CableEstimator:
         smoothed = bool(np.isfinite(n_W).all() and np.isfinite(n_W_dot).all())
         if smoothed and detected and not self.pendulum.started and self._track_lasted():
             self._start_pendulum(t_now_us, n_W, n_W_dot, self._fit_residual_px(times, uv, t_now_us, fit))
-        # Once started the pendulum is the estimate: the Bezier follows a run of wrong ends within a few
-        # updates (and reads a swing into each jump), the pendulum moves by at most its capped correction.
         u_L, v_L = fit.u, fit.v
-        if (state := self.pendulum.state_at(t_now_us, R_WB[:, 2])) is not None:
+        if (state := self._settled_pendulum(t_now_us, R_WB)) is not None:
             n_W, n_W_dot = state
             u_L, v_L = self._pinhole_pixel(n_W, R_WB)
         phi, theta, phi_dot, theta_dot = cable_state(n_W, n_W_dot)
@@ -466,6 +464,21 @@ class CableEstimator:
             t_now_us, float(phi), float(theta), float(phi_dot), float(theta_dot), u_L, v_L,
             detected, valid, candidates, cluster,
         )
+
+    def _settled_pendulum(self, t_now_us: int, R_WB: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+        """The pendulum's direction and rate now, once it has taken pendulum_estimate_after corrections
+        since it (re)started: then it is the estimate, not the smoother.
+
+        The Bezier follows a run of wrong ends within a few updates (and reads a swing into each jump:
+        its theta_L rate was 22-34 deg/s RMS off on outdoor seeds that failed), the pendulum moves by at
+        most its capped correction. Just after its start it is not yet better: a start rate the
+        smoother got wrong takes it a few hundred ms to shed (indoor seed 10: started at 25 / -4.5 deg/s
+        against the load's 11.5 / 15.9, theta_L 2.4 deg off 0.3 s later; 1.02 deg RMSE with the
+        pendulum as the estimate from its start, 0.74 after 60 corrections, 0.72 after 100).
+        """
+        if self.pendulum.corrections < self.config.estimator.pendulum_estimate_after:
+            return None
+        return self.pendulum.state_at(t_now_us, R_WB[:, 2])
 
     def _fit_residual_px(self, times: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int, fit: BezierFit) -> float:
         """The smoother's weighted RMS distance from the detections it was fitted to (Eq. 7's weights)."""

@@ -33,6 +33,8 @@ def test_indoor_accuracy_and_detection(indoor_scene: SimulatedScene) -> None:
     assert score.rmse_phi_L_deg <= 1.0
     assert score.rmse_theta_L_deg <= 1.0
     assert score.rmse_phi_L_dot_deg_s <= 15.0
+    # The pendulum's rate (measured 5.6 deg/s; the Bezier's, before the pendulum was the estimate: 9.4).
+    assert score.rmse_theta_L_dot_deg_s <= 8.0
     # One estimate every 5 ms whatever the event rate.
     np.testing.assert_array_equal(np.diff(table.t_us), 5000)
 
@@ -252,7 +254,6 @@ def test_a_young_track_that_jumped_starts_the_pendulum_at_rest() -> None:
     fall_deg = np.degrees(0.5 * GRAVITY_M_S2 / est.pendulum.settings.length_m * np.sin(out) * 0.1**2)
     assert 2.0 < np.degrees(out) < 12.0
     assert _degrees_between(now, later) == pytest.approx(fall_deg, rel=0.15)
-    assert np.hypot(estimate.phi_L_dot, estimate.theta_L_dot) < 0.02  # the estimate is the pendulum's
 
 
 def test_a_smoothly_swinging_track_starts_the_pendulum_with_the_smoothers_rate() -> None:
@@ -260,7 +261,7 @@ def test_a_smoothly_swinging_track_starts_the_pendulum_with_the_smoothers_rate()
     its history to a fraction of a pixel, and the pendulum starts with its rate rather than at rest,
     which would leave it behind the swing (indoor seed 11: 1.13 deg of phi_L against 0.15)."""
     est = CableEstimator(Config.model_validate({}))
-    t_now, estimate = _until_the_pendulum_starts(est, [150 + k for k in range(65)], np.random.default_rng(7))
+    t_now, _ = _until_the_pendulum_starts(est, [150 + k for k in range(65)], np.random.default_rng(7))
     assert est.last_fit is not None
     z_B = np.array([0.0, 0.0, 1.0])
     state = est.pendulum.state_at(t_now, z_B)
@@ -269,37 +270,37 @@ def test_a_smoothly_swinging_track_starts_the_pendulum_with_the_smoothers_rate()
     _, smoother_n_dot = est.geometry.cable_in_body_at(*smoother_uv, est.last_fit.u_dot, est.last_fit.v_dot)
     assert np.linalg.norm(smoother_n_dot) > np.radians(20.0)
     np.testing.assert_allclose(state[1], smoother_n_dot, atol=np.radians(0.5))
-    rate = np.hypot(estimate.phi_L_dot, estimate.theta_L_dot)
-    assert rate == pytest.approx(np.linalg.norm(smoother_n_dot), rel=0.05)
 
 
-def test_once_started_the_pendulum_is_the_estimate() -> None:
-    """Before the pendulum starts the estimate is the smoother's; after it, the pendulum's state at the
-    update time, and the end pixel is where the camera sees that direction's load. (With the defaults
-    the pendulum starts with the first valid estimate; here it starts 100 ms later.)"""
-    est = CableEstimator(Config.model_validate({"estimator": {"pendulum_after": 60}}))
+def test_the_pendulum_is_the_estimate_once_it_has_settled() -> None:
+    """Until the pendulum has taken pendulum_estimate_after corrections since its start the estimate is
+    the smoother's; from then on the pendulum's state at the update time, and the end pixel is where the
+    camera sees that direction's load."""
+    est = CableEstimator(Config.model_validate({}))
+    settle = est.config.estimator.pendulum_estimate_after
     track, period = AttitudeTrack.level(), est.update_period_us
     rng = np.random.default_rng(3)
     before = after = 0
-    for k in range(80):
+    for k in range(150):
         t_now = (k + 1) * period
         estimate = est.update(_cable_events(t_now - period, t_now, 150 + k // 4, rng), t_now, track)
         if not estimate.valid:
             continue
         state = est.pendulum.state_at(t_now, np.array([0.0, 0.0, 1.0]))
-        if state is None:
+        if est.pendulum.corrections < settle:
             fit = est.last_fit
             assert fit is not None and (estimate.u_L, estimate.v_L) == (fit.u, fit.v)
             n, _ = est.geometry.cable_in_body_at(fit.u, fit.v, 0.0, 0.0)
             before += 1
         else:
+            assert state is not None
             n = state[0]
             x_C = est.geometry.R_BC.T @ (est.geometry.length_m * n - est.geometry.p_B)
             u, v = est.geometry.camera.project(x_C)
             assert (estimate.u_L, estimate.v_L) == pytest.approx((float(u), float(v)), abs=1e-6)
             after += 1
         assert cable_vector(estimate.phi_L, estimate.theta_L) == pytest.approx(n, abs=1e-9)
-    assert before > 0 and after > 10
+    assert est.pendulum.started and before >= settle and after > 20
 
 
 def test_the_pendulum_starts_afresh_after_the_cable_is_lost() -> None:
