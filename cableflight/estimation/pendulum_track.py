@@ -30,11 +30,12 @@ against 314 of seeds 1-350 (0.0005: 1-100 97 -> 95; 0.004: 97 -> 95), the larges
 deg, and on seeds 351-380, simulated after it was chosen, 26 of 30 either way (theta_L mean 1.432 ->
 1.421).
 
-Once started it is also the estimate (CableEstimator._estimate), not only the prediction: the Bezier,
-the paper's smoother, reads a swing into every jump between a wrong end and the load (its rates were
-off by 20-34 deg/s RMS outdoors) and follows a run of wrong ends, while the pendulum moves by its capped
-correction. Outdoor seeds 1-12 and 36-213 (24; 13 of them failing before): both bounds 11 -> 19, theta_L
-mean 2.15 -> 1.36 deg, none lost; theta_L rate RMSE 22-34 -> 2.6-5.6 deg/s on the failing ones.
+Once settled it is also the estimate (CableEstimator._settled_pendulum), not only the prediction: the
+Bezier, the paper's smoother, reads a swing into every jump between a wrong end and the load and
+follows a run of wrong ends, while the pendulum moves by its capped correction. Outdoor, the 37 seeds of
+1-380 that failed with the Bezier as the estimate: both bounds 0 -> 20; seeds 1-25 and the fresh
+381-400 passed and still do, theta_L mean 1.02 -> 0.65 and 1.075 -> 0.707 deg; rate errors a half to a
+third (docs/accuracy.md).
 """
 
 from __future__ import annotations
