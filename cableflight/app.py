@@ -404,6 +404,7 @@ class Daemon:
         if self._warm_up_pending:
             self._warm_up_pending = False
             solve_s = await asyncio.to_thread(self.control.warm_up, x, target, yaw, tension)
+            self.nmpc_failures_in_row = self.control.failures_in_row  # the warm-up starts the count afresh
             log.info("nmpc_warmed_up", last_solve_ms=round(1000 * solve_s, 2))
         out = await asyncio.to_thread(self.control.step, time.monotonic(), x, cable, mode, target, yaw, tension)
         self.nmpc_failures_in_row = out.failures_in_row
