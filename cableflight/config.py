@@ -145,14 +145,21 @@ class EstimatorConfig(_Section):
     # 1.7 m cable seen from 1.6 m peaks near 160 px/s and 310 px/s^2, so these leave a factor 3-5.
     max_speed_px_s: float = Field(default=500.0, gt=0.0)
     max_accel_px_s2: float = Field(default=1500.0, gt=0.0)
-    # The prediction the gate and the rules compare candidate ends with, once the track has lasted
-    # pendulum_after detections: the cable as a pendulum hung along the thrust axis, corrected by each
-    # detection as an alpha-beta filter with the innovation capped (estimation/pendulum_track.py). A run of
-    # wrong ends then moves it by at most position gain x cap per update; the Bezier's value, used before
-    # that and with pendulum_after = 0, follows them within a few updates. pendulum_lost_after capped
-    # innovations in a row (200 ms at 40) mean the pendulum has lost lock (a wrong start, a swing it does
-    # not model): it starts again, at rest, from the smoother's direction.
+    # Once the track has lasted pendulum_after detections, the prediction the gate and the rules compare
+    # candidate ends with, and pendulum_estimate_after detections later the estimate too: the cable as a
+    # pendulum hung along the thrust axis, corrected by each detection as an alpha-beta filter with the
+    # innovation capped (estimation/pendulum_track.py). A run of wrong ends then moves it by at most
+    # position gain x cap per update; the Bezier's value, used before that and with pendulum_after = 0
+    # (the paper's estimator), follows them within a few updates. It starts from the smoother's
+    # direction, with the smoother's rate when the smoother's weighted RMS residual over its history is
+    # at most pendulum_start_fit_px (one smooth swing), at rest otherwise (a young track's history mixing
+    # the load's ends with wrong ones); its state becomes the estimate pendulum_estimate_after
+    # corrections after a start, when a start rate the smoother got wrong has been shed. pendulum_lost_after
+    # capped innovations in a row (200 ms at 40) mean the pendulum has lost lock (a wrong start, a swing
+    # it does not model): it starts again the same way.
     pendulum_after: int = Field(default=20, ge=0)
+    pendulum_start_fit_px: float = Field(default=5.0, ge=0.0)
+    pendulum_estimate_after: int = Field(default=60, ge=0)
     pendulum_position_gain: float = Field(default=0.05, gt=0.0, le=1.0)
     pendulum_rate_gain: float = Field(default=0.001, ge=0.0, le=1.0)
     pendulum_innovation_cap_deg: float = Field(default=2.0, gt=0.0, le=90.0)

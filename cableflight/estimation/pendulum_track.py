@@ -28,7 +28,14 @@ lock), theta_L mean 1.52 -> 1.27 deg; seeds 173-215 in all 34 -> 39 of 43. Since
 a run of wrong ends puts in a swing the load does not have: beta 0.001 instead of 0.002 gave 317
 against 314 of seeds 1-350 (0.0005: 1-100 97 -> 95; 0.004: 97 -> 95), the largest phi_L 3.37 -> 1.61
 deg, and on seeds 351-380, simulated after it was chosen, 26 of 30 either way (theta_L mean 1.432 ->
-1.421). The Bezier remains the estimate itself (the paper's smoother); this only predicts.
+1.421).
+
+Once settled it is also the estimate (CableEstimator._settled_pendulum), not only the prediction: the
+Bezier, the paper's smoother, reads a swing into every jump between a wrong end and the load and
+follows a run of wrong ends, while the pendulum moves by its capped correction. Outdoor, the 37 seeds of
+1-380 that failed with the Bezier as the estimate: both bounds 0 -> 20; seeds 1-25 and the fresh
+381-400 passed and still do, theta_L mean 1.02 -> 0.65 and 1.075 -> 0.707 deg; rate errors a half to a
+third (docs/accuracy.md).
 """
 
 from __future__ import annotations
@@ -79,11 +86,17 @@ class PendulumTrack:
         self._n_dot: Vec = (0.0, 0.0, 0.0)
         self._t_us = 0
         self._capped_in_a_row = 0
+        self._corrections = 0
 
     @property
     def started(self) -> bool:
         """Whether the track holds a state to predict from."""
         return self._n is not None
+
+    @property
+    def corrections(self) -> int:
+        """Measurements taken since the last start (0 when stopped)."""
+        return self._corrections if self._n is not None else 0
 
     def start(self, t_us: int, n_W: FloatArray, n_W_dot: FloatArray) -> None:
         """Take the state: a direction and a rate (the estimator starts it at rest, see
@@ -91,6 +104,7 @@ class PendulumTrack:
         n = _normalized(_vec(n_W))
         self._n, self._n_dot, self._t_us = n, _capped(_tangent(n, _vec(n_W_dot))), t_us
         self._capped_in_a_row = 0
+        self._corrections = 0
 
     def stop(self) -> None:
         """Forget the state (the cable is lost: the next track starts afresh)."""
@@ -112,6 +126,7 @@ class PendulumTrack:
                 return
         else:
             self._capped_in_a_row = 0
+        self._corrections += 1
         n = _normalized(_plus(n, s.position_gain, innovation))
         n_dot = _capped(_tangent(n, _plus(n_dot, s.rate_gain / s.period_s, innovation)))
         self._n, self._n_dot, self._t_us = n, n_dot, t_us
@@ -121,6 +136,14 @@ class PendulumTrack:
         if self._n is None:
             return None
         return np.array(self._propagated(t_us, z_B)[0])
+
+    def state_at(self, t_us: int, z_B: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+        """The cable direction and its rate at t_us, carried on from the last correction, or None
+        before start."""
+        if self._n is None:
+            return None
+        n, n_dot = self._propagated(t_us, z_B)
+        return np.array(n), np.array(n_dot)
 
     def _propagated(self, t_us: int, z_B: FloatArray) -> tuple[Vec, Vec]:
         """Semi-implicit Euler steps from the state's time to t_us, the thrust axis held at z_B.

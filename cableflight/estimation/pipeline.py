@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cableflight.config import Config
-from cableflight.estimation.bezier import BezierSettings, BezierSmoother
+from cableflight.estimation.bezier import BezierFit, BezierSettings, BezierSmoother
 from cableflight.estimation.camera import CableGeometry
 from cableflight.estimation.clustering import ClusterMetric, GridClusterer
 from cableflight.estimation.detection import (
@@ -168,6 +168,7 @@ class CableEstimator:
         )
         self.last_measurement: CableMeasurement | None = None
         self.last_prediction: tuple[float, float] | None = None  # where the latest update expected the end
+        self.last_fit: BezierFit | None = None  # the smoother's latest fit (the estimate until the pendulum starts)
 
     @property
     def update_period_us(self) -> int:
@@ -270,22 +271,26 @@ class CableEstimator:
         self._ends_seen.append(seen)
         return median(e[0] for e in self._ends_seen), median(e[1] for e in self._ends_seen)
 
-    def _start_pendulum(self, t_now_us: int, n_W: FloatArray) -> None:
-        """Start the pendulum from the smoother's direction, at rest.
+    def _start_pendulum(self, t_now_us: int, n_W: FloatArray, n_W_dot: FloatArray, residual_px: float) -> None:
+        """Start the pendulum from the smoother's direction, with the smoother's rate if the smoother
+        fits its history as one smooth swing (residual_px at most pendulum_start_fit_px), else at rest.
 
-        The smoother's rate is the least reliable thing a young track gives: its history mixes the
-        load's ends with short walks and ground texture in line, and a jump between them reads as a
+        In a young track the smoother's rate is the least reliable thing it gives: its history mixes
+        the load's ends with short walks and ground texture in line, and a jump between them reads as a
         fast swing. When the pendulum starts (about 0.22 s into an outdoor scene) the smoother's rate
         was 45-550 px/s over 15 seeds, median 150 (seed 327: 360, seed 322: 550; Eq. 8 bounds each axis at
         500). Started with it the pendulum swung away on its own and the gate followed it (seed 327 at
         0.2-0.6 s: the prediction ran 110 px away from the load, theta_L up to 23 deg off; 3.94 -> 1.66
-        deg). At rest it stays where the smoother put it and the corrections give it its swing (the
-        outdoor loads are released 4-8 deg out, so the swing is slow at first). Outdoor seeds 1-300,
-        both bounds: 272 -> 275; seeds 301-330, simulated before it was tried: 22 -> 24 of 30; 331-350
-        and 351-380, simulated after: 15 -> 15 of 20, 25 -> 26 of 30. Indoor identical. A restart
-        after the pendulum lost lock starts at rest too.
+        deg at rest). But a load that is swinging when the track starts (the indoor rig's, 30 deg/s)
+        started at rest is left behind: once the pendulum became the estimate, indoor seed 11's phi_L
+        went 0.16 -> 1.13 deg, and each loss of lock started it at rest again. The two differ in the
+        smoother's fit: the residual at the start was 2.4-3.9 px on indoor seeds 1, 2, 3 and 11 and
+        1.2-3.4 px on clean outdoor tracks, 9-25 px on outdoor seeds 7, 45 and 133, whose young tracks
+        mixed the ends. 5 px gave indoor seed 11 0.15 deg (3 px: 0.81); outdoor seeds were the same with
+        3, 5 and 8 px. A restart after a loss of lock starts the same way.
         """
-        self.pendulum.start(t_now_us, n_W, np.zeros(3))
+        limit = self.config.estimator.pendulum_start_fit_px
+        self.pendulum.start(t_now_us, n_W, n_W_dot if residual_px <= limit else np.zeros(3))
 
     def _track_lasted(self) -> bool:
         """The track has lasted pendulum_after detections: the smoother's direction may start the pendulum."""
@@ -438,7 +443,7 @@ class CableEstimator:
             nan = float("nan")
             return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
         uv = self._pixels_now(R_WB)
-        fit = self.bezier.fit(times, uv, t_now_us, self.history.qualities())
+        fit = self.last_fit = self.bezier.fit(times, uv, t_now_us, self.history.qualities())
         _lap(timer, "bezier")
         if np.isfinite(fit.u) and np.isfinite(fit.v):
             du, dv = self.geometry.camera.distort_pixel(fit.u, fit.v)
@@ -446,14 +451,49 @@ class CableEstimator:
         # The virtual camera is held at the current attitude, so n_B_dot is already the rate in W, in B.
         n_B, n_B_dot = self.geometry.cable_in_body_at(fit.u, fit.v, fit.u_dot, fit.v_dot)
         n_W, n_W_dot = R_WB @ n_B, R_WB @ n_B_dot
+        smoothed = bool(np.isfinite(n_W).all() and np.isfinite(n_W_dot).all())
+        if smoothed and detected and not self.pendulum.started and self._track_lasted():
+            self._start_pendulum(t_now_us, n_W, n_W_dot, self._fit_residual_px(times, uv, t_now_us, fit))
+        u_L, v_L = fit.u, fit.v
+        if (state := self._settled_pendulum(t_now_us, R_WB)) is not None:
+            n_W, n_W_dot = state
+            u_L, v_L = self._pinhole_pixel(n_W, R_WB)
         phi, theta, phi_dot, theta_dot = cable_state(n_W, n_W_dot)
         valid = all(math.isfinite(x) for x in (phi, theta, phi_dot, theta_dot))
-        if valid and detected and not self.pendulum.started and self._track_lasted():
-            self._start_pendulum(t_now_us, n_W)
         return CableEstimate(
-            t_now_us, float(phi), float(theta), float(phi_dot), float(theta_dot), fit.u, fit.v,
+            t_now_us, float(phi), float(theta), float(phi_dot), float(theta_dot), u_L, v_L,
             detected, valid, candidates, cluster,
         )
+
+    def _settled_pendulum(self, t_now_us: int, R_WB: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+        """The pendulum's direction and rate now, once it has taken pendulum_estimate_after corrections
+        since it (re)started: then it is the estimate, not the smoother.
+
+        The Bezier follows a run of wrong ends within a few updates (and reads a swing into each jump:
+        its theta_L rate was 22-34 deg/s RMS off on outdoor seeds that failed), the pendulum moves by at
+        most its capped correction. Just after its start it is not yet better: a start rate the
+        smoother got wrong takes it a few hundred ms to shed (indoor seed 10: started at 25 / -4.5 deg/s
+        against the load's 11.5 / 15.9, theta_L 2.4 deg off 0.3 s later; 1.02 deg RMSE with the
+        pendulum as the estimate from its start, 0.74 after 60 corrections, 0.72 after 100).
+        """
+        if self.pendulum.corrections < self.config.estimator.pendulum_estimate_after:
+            return None
+        return self.pendulum.state_at(t_now_us, R_WB[:, 2])
+
+    def _fit_residual_px(self, times: npt.NDArray[np.int64], uv: FloatArray, t_now_us: int, fit: BezierFit) -> float:
+        """The smoother's weighted RMS distance from the detections it was fitted to (Eq. 7's weights)."""
+        B, w, centred, _, origin = self.bezier.problem(times, uv, t_now_us, self.history.qualities())
+        r = B @ (fit.control_points - origin) - centred
+        return float(np.sqrt((w * (r[:, 0] ** 2 + r[:, 1] ** 2)).sum() / w.sum()))
+
+    def _pinhole_pixel(self, n_W: FloatArray, R_WB: FloatArray) -> tuple[float, float]:
+        """Where the load end of a cable along n_W appears to the camera posed at R_WB, undistorted (as
+        the smoother's pixels are); NaN behind the camera."""
+        x_C = self._in_camera(n_W, R_WB)
+        if not x_C[2] > 0.0:
+            return math.nan, math.nan
+        uv = x_C[:2] / x_C[2] * self._focal + self._centre
+        return float(uv[0]), float(uv[1])
 
 
 def _lap(timer: StageTimer | None, stage: str) -> None:

@@ -9,11 +9,11 @@ from cableflight.config import Config
 from cableflight.estimation.attitude import AttitudeTrack
 from cableflight.estimation.line import CableLine
 from cableflight.estimation.offline import EstimateTable, estimate_recording, iter_updates
-from cableflight.estimation.pipeline import CableEstimator
+from cableflight.estimation.pipeline import CableEstimate, CableEstimator
 from cableflight.estimation.reference import reference_estimator
 from cableflight.estimation.report import TRUTH_HEADER, accuracy
 from cableflight.events import make_events
-from cableflight.frames import GRAVITY_M_S2
+from cableflight.frames import GRAVITY_M_S2, cable_vector
 from cableflight.sim.scenes import SimulatedScene
 
 
@@ -33,6 +33,8 @@ def test_indoor_accuracy_and_detection(indoor_scene: SimulatedScene) -> None:
     assert score.rmse_phi_L_deg <= 1.0
     assert score.rmse_theta_L_deg <= 1.0
     assert score.rmse_phi_L_dot_deg_s <= 15.0
+    # The pendulum's rate (measured 5.6 deg/s; the Bezier's, before the pendulum was the estimate: 9.4).
+    assert score.rmse_theta_L_dot_deg_s <= 8.0
     # One estimate every 5 ms whatever the event rate.
     np.testing.assert_array_equal(np.diff(table.t_us), 5000)
 
@@ -219,29 +221,86 @@ def test_once_the_track_has_lasted_the_pendulum_predicts_where_the_cable_is() ->
     assert not off.pendulum.started
 
 
-def test_the_pendulum_starts_at_rest_whatever_rate_the_smoother_has() -> None:
-    """A young track whose end jumped 15 px before the pendulum starts: the smoother reads a swing into
-    the jump, the pendulum does not take it. Its prediction 100 ms on has moved only as a pendulum
-    released at rest 5 deg out does (g / l sin 5 deg t^2 / 2 = 0.15 deg), not at the smoother's rate."""
-    rng = np.random.default_rng(7)
-    est = CableEstimator(Config.model_validate({}))
+def _until_the_pendulum_starts(
+    est: CableEstimator, ends: list[int], rng: np.random.Generator
+) -> tuple[int, CableEstimate]:
+    """Updates as in _run until the pendulum has started: the time and estimate of that update."""
     track, period = AttitudeTrack.level(), est.update_period_us
-    ends = [150] * 25 + [165] * 40
     for k, v_end in enumerate(ends):
         t_now = (k + 1) * period
         estimate = est.update(_cable_events(t_now - period, t_now, v_end, rng), t_now, track)
         if est.pendulum.started:
-            break
-    assert est.pendulum.started and estimate.valid
-    smoother_rate = float(np.hypot(estimate.phi_L_dot, estimate.theta_L_dot))
-    assert abs(estimate.u_L - 173.0) < 2.0 and np.degrees(smoother_rate) * 0.1 > 1.0
+            return t_now, estimate
+    raise AssertionError("the pendulum never started")
+
+
+def _degrees_between(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(min(1.0, float(a @ b)))))
+
+
+def test_a_young_track_that_jumped_starts_the_pendulum_at_rest() -> None:
+    """A young track whose end jumped 30 px before the pendulum starts (a walk stopping on the cable's
+    near part): the smoother reads a swing into the jump and fits its history badly (7 px RMS), and the
+    pendulum does not take that rate. Its prediction 100 ms on has moved only as a pendulum released at
+    rest does (g / l sin(out) t^2 / 2), not at the smoother's 370 px/s."""
+    est = CableEstimator(Config.model_validate({}))
+    t_now, estimate = _until_the_pendulum_starts(est, [150] * 25 + [180] * 40, np.random.default_rng(7))
+    assert estimate.valid and est.last_fit is not None
+    assert float(np.hypot(est.last_fit.u_dot, est.last_fit.v_dot)) > 200.0
     z_B = np.array([0.0, 0.0, 1.0])
     now, later = est.pendulum.direction_at(t_now, z_B), est.pendulum.direction_at(t_now + 100_000, z_B)
     assert now is not None and later is not None
-    out_deg = np.degrees(np.arccos(-now[2]))
-    fall_deg = np.degrees(0.5 * GRAVITY_M_S2 / est.pendulum.settings.length_m * np.sin(np.radians(out_deg)) * 0.1**2)
-    assert 4.0 < out_deg < 6.0
-    assert np.degrees(np.arccos(min(1.0, float(now @ later)))) == pytest.approx(fall_deg, rel=0.15)
+    out = np.arccos(-now[2])
+    fall_deg = np.degrees(0.5 * GRAVITY_M_S2 / est.pendulum.settings.length_m * np.sin(out) * 0.1**2)
+    assert 2.0 < np.degrees(out) < 12.0
+    assert _degrees_between(now, later) == pytest.approx(fall_deg, rel=0.15)
+
+
+def test_a_smoothly_swinging_track_starts_the_pendulum_with_the_smoothers_rate() -> None:
+    """The load end moving steadily, 1 px an update (200 px/s, the indoor rig's swing): the smoother fits
+    its history to a fraction of a pixel, and the pendulum starts with its rate rather than at rest,
+    which would leave it behind the swing (indoor seed 11: 1.13 deg of phi_L against 0.15)."""
+    est = CableEstimator(Config.model_validate({}))
+    t_now, _ = _until_the_pendulum_starts(est, [150 + k for k in range(65)], np.random.default_rng(7))
+    assert est.last_fit is not None
+    z_B = np.array([0.0, 0.0, 1.0])
+    state = est.pendulum.state_at(t_now, z_B)
+    assert state is not None
+    smoother_uv = np.array([est.last_fit.u, est.last_fit.v])
+    _, smoother_n_dot = est.geometry.cable_in_body_at(*smoother_uv, est.last_fit.u_dot, est.last_fit.v_dot)
+    assert np.linalg.norm(smoother_n_dot) > np.radians(20.0)
+    np.testing.assert_allclose(state[1], smoother_n_dot, atol=np.radians(0.5))
+
+
+def test_the_pendulum_is_the_estimate_once_it_has_settled() -> None:
+    """Until the pendulum has taken pendulum_estimate_after corrections since its start the estimate is
+    the smoother's; from then on the pendulum's state at the update time, and the end pixel is where the
+    camera sees that direction's load."""
+    est = CableEstimator(Config.model_validate({}))
+    settle = est.config.estimator.pendulum_estimate_after
+    track, period = AttitudeTrack.level(), est.update_period_us
+    rng = np.random.default_rng(3)
+    before = after = 0
+    for k in range(150):
+        t_now = (k + 1) * period
+        estimate = est.update(_cable_events(t_now - period, t_now, 150 + k // 4, rng), t_now, track)
+        if not estimate.valid:
+            continue
+        state = est.pendulum.state_at(t_now, np.array([0.0, 0.0, 1.0]))
+        if est.pendulum.corrections < settle:
+            fit = est.last_fit
+            assert fit is not None and (estimate.u_L, estimate.v_L) == (fit.u, fit.v)
+            n, _ = est.geometry.cable_in_body_at(fit.u, fit.v, 0.0, 0.0)
+            before += 1
+        else:
+            assert state is not None
+            n = state[0]
+            x_C = est.geometry.R_BC.T @ (est.geometry.length_m * n - est.geometry.p_B)
+            u, v = est.geometry.camera.project(x_C)
+            assert (estimate.u_L, estimate.v_L) == pytest.approx((float(u), float(v)), abs=1e-6)
+            after += 1
+        assert cable_vector(estimate.phi_L, estimate.theta_L) == pytest.approx(n, abs=1e-9)
+    assert est.pendulum.started and before >= settle and after > 20
 
 
 def test_the_pendulum_starts_afresh_after_the_cable_is_lost() -> None:
