@@ -35,7 +35,8 @@ Bezier, the paper's smoother, reads a swing into every jump between a wrong end 
 follows a run of wrong ends, while the pendulum moves by its capped correction. Outdoor, the 37 seeds of
 1-380 that failed with the Bezier as the estimate: both bounds 0 -> 20; seeds 1-25 and the fresh
 381-400 passed and still do, theta_L mean 1.02 -> 0.65 and 1.075 -> 0.707 deg; rate errors a half to a
-third (docs/accuracy.md).
+third (docs/accuracy.md). A model, unlike the fitted curve, may be carried on where nothing is seen
+(advance): a cable hanging still makes no events.
 """
 
 from __future__ import annotations
@@ -84,7 +85,8 @@ class PendulumTrack:
         self.settings = settings
         self._n: Vec | None = None
         self._n_dot: Vec = (0.0, 0.0, 0.0)
-        self._t_us = 0
+        self._t_us = 0  # the state's time
+        self._corrected_us = 0  # when it was last started or corrected
         self._capped_in_a_row = 0
         self._corrections = 0
 
@@ -98,11 +100,17 @@ class PendulumTrack:
         """Measurements taken since the last start (0 when stopped)."""
         return self._corrections if self._n is not None else 0
 
+    @property
+    def corrected_us(self) -> int:
+        """When the state was last started or corrected (carrying it on with advance() is neither)."""
+        return self._corrected_us
+
     def start(self, t_us: int, n_W: FloatArray, n_W_dot: FloatArray) -> None:
         """Take the state: a direction and a rate (the estimator starts it at rest, see
         CableEstimator._start_pendulum)."""
         n = _normalized(_vec(n_W))
         self._n, self._n_dot, self._t_us = n, _capped(_tangent(n, _vec(n_W_dot))), t_us
+        self._corrected_us = t_us
         self._capped_in_a_row = 0
         self._corrections = 0
 
@@ -130,6 +138,16 @@ class PendulumTrack:
         n = _normalized(_plus(n, s.position_gain, innovation))
         n_dot = _capped(_tangent(n, _plus(n_dot, s.rate_gain / s.period_s, innovation)))
         self._n, self._n_dot, self._t_us = n, n_dot, t_us
+        self._corrected_us = t_us
+
+    def advance(self, t_us: int, z_B: FloatArray) -> None:
+        """Carry the state on to t_us without a measurement, the thrust axis at z_B (a quiet cable: each
+        later prediction then starts from here, along the thrust axis as it was, not from the last
+        correction along today's)."""
+        if self._n is None or t_us <= self._t_us:
+            return
+        self._n, self._n_dot = self._propagated(t_us, z_B)
+        self._t_us = t_us
 
     def direction_at(self, t_us: int, z_B: FloatArray) -> FloatArray | None:
         """The cable direction predicted at t_us, or None before start."""

@@ -155,6 +155,8 @@ class CableEstimator:
         self._tentative: list[tuple[float, float]] = []
         self._votes: TakeOverVotes | None = None  # a far larger line elsewhere, seen in updates in a row
         self._track_length = 0  # detections since the track was last (re)acquired
+        self._streaming = False  # the latest update brought events: the camera is there
+        self._quiet_us: int | None = None  # the latest update at which the tracked cable was quiet
         self.pendulum = PendulumTrack(
             PendulumSettings(
                 length_m=self.geometry.length_m,
@@ -184,6 +186,7 @@ class CableEstimator:
     ) -> CableEstimate:
         """Take the events since the last update (t <= t_now_us) and estimate the cable state at t_now_us."""
         self.window.advance(events, t_now_us)
+        self._streaming = events.shape[0] > 0
         _lap(timer, "window")
         cloud = self.window.mixed_voxels()
         _lap(timer, "polarity_filter")
@@ -216,8 +219,6 @@ class CableEstimator:
         self, cloud: VoxelCloud, labels: npt.NDArray[np.int64], t_now_us: int, R_WB: FloatArray
     ) -> CableMeasurement | None:
         predicted = self.last_prediction = self._prediction(t_now_us, R_WB)
-        if predicted is None:
-            self.pendulum.stop()  # (re)acquiring: a new track starts the pendulum afresh
         found = select_cable(
             cloud, labels, self.config.estimator, self._attach_h, predicted, self.spec.width, self.spec.height,
             self._held_end(t_now_us) if predicted is not None else None, self._votes,
@@ -229,14 +230,18 @@ class CableEstimator:
             # value now would extrapolate its last velocity, and fed back as the next measurement it drifted
             # along the line: 15-25 deg in theta_L over a still second in the dry run.
             held = self._last_seen if self._last_seen is not None else predicted
-            found = track_cable(self.window.all_voxels(), self._line, held, self.config.estimator,
-                                self._attach_h)
+            voxels = self.window.all_voxels()
+            found = track_cable(voxels, self._line, held, self.config.estimator, self._attach_h)
             tracked = True
+            if found is None and self._quiet(voxels, self._line, predicted):
+                self._stay_still(t_now_us, R_WB)
+                return None  # not a miss: the cable is where it was
         if found is not None and predicted is None:
             if not self._confirmed(found):
                 found = None
             else:
                 self._track_length = 0  # a new track: what it sees first may be ground, not the load
+                self.pendulum.stop()  # the old track's pendulum: the new one starts it afresh
         if found is None:
             self._misses += 1
             return None
@@ -254,6 +259,33 @@ class CableEstimator:
             min(t_us, t_now_us), float(u), float(v), int(members.size), line
         )
         return self.last_measurement
+
+    def _quiet(self, voxels: VoxelCloud, line: CableLine, predicted: tuple[float, float]) -> bool:
+        """The settled track's cable makes (almost) no events: at most quiet_max_events in the band
+        around its last line (line_support_px) within gate_px of where its end is expected, while the
+        camera streams (sensor noise elsewhere).
+
+        A DVS sees change only, so a cable that hangs still is silent, and that silence says where it
+        is: where it was. The dry run's hovers went 0.2-0.8 s without a detection; missed, those updates
+        re-acquired the track and the estimate lapsed, and the NMPC flew on a stale state (end-to-end
+        latency p99 400 ms in 2 of 10 runs of the 4 m hop). Any motion of the cable, or of textured
+        ground behind it, fills the band with events. Without events at all (the camera gone) nothing
+        is quiet: the estimate lapses pendulum_coast_ms after the last correction.
+        """
+        est = self.config.estimator
+        if not self._streaming or self.pendulum.corrections < est.pendulum_estimate_after:
+            return False
+        band = np.abs(line.across(voxels.u, voxels.v)) <= est.line_support_px
+        near = np.hypot(voxels.u - predicted[0], voxels.v - predicted[1]) <= est.gate_px
+        return float(voxels.count[band & near].sum()) <= est.quiet_max_events
+
+    def _stay_still(self, t_now_us: int, R_WB: FloatArray) -> None:
+        """A quiet update: the end last seen is still there now, and the pendulum is carried on to the
+        window's start (a measurement resuming the track can be no older than that)."""
+        self._quiet_us = t_now_us
+        if self._last_seen is not None:
+            self._last_seen_us = t_now_us
+        self.pendulum.advance(t_now_us - self.spec.window_us, R_WB[:, 2])
 
     def _median_end(self, seen: tuple[float, float], fresh: bool) -> tuple[float, float]:
         """The median of the track's last prediction_median_of ends seen, this one included.
@@ -440,8 +472,7 @@ class CableEstimator:
             and t_now_us - times[-1] <= max_age_us
         )
         if not ready:
-            nan = float("nan")
-            return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
+            return self._coasting(t_now_us, R_WB, detected, candidates, cluster)
         uv = self._pixels_now(R_WB)
         fit = self.last_fit = self.bezier.fit(times, uv, t_now_us, self.history.qualities())
         _lap(timer, "bezier")
@@ -458,10 +489,36 @@ class CableEstimator:
         if (state := self._settled_pendulum(t_now_us, R_WB)) is not None:
             n_W, n_W_dot = state
             u_L, v_L = self._pinhole_pixel(n_W, R_WB)
+        return self._cable_estimate(t_now_us, n_W, n_W_dot, (u_L, v_L), detected, candidates, cluster)
+
+    def _coasting(self, t_now_us: int, R_WB: FloatArray, detected: bool, candidates: int,
+                  cluster: int) -> CableEstimate:
+        """No fresh detection for the smoother: the settled pendulum's state carried on, within
+        pendulum_coast_ms of its last correction or quiet update (_quiet); not valid otherwise.
+
+        A cable that hangs still gives no events, and a still hover is where the pendulum as the estimate
+        gets the cable to: in the dry run's 4 m hop the cable went unseen for 235 ms over the target, the
+        smoother (max_measurement_age_ms = 60 there, its extrapolation runs away) lapsed, and the NMPC flew
+        on a 240 ms old estimate (end-to-end latency p99 137-167 ms in 3 of 10 runs). The pendulum is a
+        model, damped, carried on along the thrust axis: through such a gap it stays where the cable is.
+        """
+        state = self._settled_pendulum(t_now_us, R_WB)
+        still_us = max(self.pendulum.corrected_us, self._quiet_us or 0)  # a quiet update tells as much
+        if state is None or t_now_us - still_us > self.config.estimator.pendulum_coast_ms * 1000:
+            nan = float("nan")
+            return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
+        n_W, n_W_dot = state
+        return self._cable_estimate(t_now_us, n_W, n_W_dot, self._pinhole_pixel(n_W, R_WB), detected,
+                                    candidates, cluster)
+
+    @staticmethod
+    def _cable_estimate(t_now_us: int, n_W: FloatArray, n_W_dot: FloatArray, uv: tuple[float, float],
+                        detected: bool, candidates: int, cluster: int) -> CableEstimate:
+        """The estimate of Eq. 2-3 from a direction and its rate in W; valid when all of it is finite."""
         phi, theta, phi_dot, theta_dot = cable_state(n_W, n_W_dot)
         valid = all(math.isfinite(x) for x in (phi, theta, phi_dot, theta_dot))
         return CableEstimate(
-            t_now_us, float(phi), float(theta), float(phi_dot), float(theta_dot), u_L, v_L,
+            t_now_us, float(phi), float(theta), float(phi_dot), float(theta_dot), uv[0], uv[1],
             detected, valid, candidates, cluster,
         )
 

@@ -76,7 +76,8 @@ def dry_run_config() -> Config:
     accuracy the estimator's benchmark measures (a 1.7 m cable with a 4 cm load), on the default vehicle."""
     scene = make_scene("indoor", 1).config
     # A still cable gives no events: past 60 ms without a detection the Bezier's extrapolation runs away
-    # (it is fitted, not a model), so the estimate lapses and the NMPC flies on its own prediction.
+    # (it is fitted, not a model), so the smoother's estimate lapses. Once the pendulum is the estimate it
+    # carries on through a quiet cable (quiet_max_events) and, without events, for pendulum_coast_ms.
     estimator = scene.estimator.model_copy(update={"max_measurement_age_ms": 60.0})
     # 10 deg of tilt at most: a 1.7 m cable then follows 5 m legs swinging well inside the 30 deg limit.
     nmpc = Config().nmpc.model_copy(update={"max_tilt_rad": 0.17})

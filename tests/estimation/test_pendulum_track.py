@@ -132,3 +132,21 @@ def test_a_pendulum_every_measurement_disagrees_with_has_lost_lock() -> None:
     assert track.started
     track.observe(40_000, _at(15.0), UP)
     assert not track.started
+
+
+def test_carried_on_in_steps_the_swing_is_where_one_propagation_puts_it() -> None:
+    """advance() (a quiet cable, no measurement) moves the state's time, not the last correction's, and
+    carrying on in 5 ms steps lands where one propagation over the same time does."""
+    stepped, whole = PendulumTrack(_settings()), PendulumTrack(_settings())
+    n0 = _at(10.0, -4.0)
+    for track in (stepped, whole):
+        track.start(1_000, n0, np.zeros(3))
+    for t_us in range(6_000, 801_000, 5_000):
+        stepped.advance(t_us, UP)
+    assert stepped.corrected_us == 1_000
+    a, b = stepped.direction_at(900_000, UP), whole.direction_at(900_000, UP)
+    assert a is not None and b is not None
+    assert _angle_deg(a, b) < 0.01
+    assert _angle_deg(a, _true_swing(n0, 0.899, np.zeros(3))) < 0.3
+    stepped.advance(500_000, UP)  # back in time: nothing
+    np.testing.assert_array_equal(stepped.direction_at(900_000, UP), a)  # type: ignore[arg-type]

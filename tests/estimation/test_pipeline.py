@@ -303,15 +303,82 @@ def test_the_pendulum_is_the_estimate_once_it_has_settled() -> None:
     assert est.pendulum.started and before >= settle and after > 20
 
 
-def test_the_pendulum_starts_afresh_after_the_cable_is_lost() -> None:
-    lost = [150] * 80 + [None] * 20
+def test_the_pendulum_is_carried_through_a_loss_and_starts_afresh_with_a_new_track() -> None:
+    lost = [150] * 100 + [None] * 20
     est = CableEstimator(Config.model_validate({}))
     _run(est, lost, np.random.default_rng(6))
-    assert not est.pendulum.started and est.last_prediction is None
+    assert est.last_prediction is None  # re-acquiring: no gate...
+    assert est.pendulum.started  # ...but nothing has been seen elsewhere: the old track's state is carried
     again = CableEstimator(Config.model_validate({}))
     _run(again, lost + [150] * 10, np.random.default_rng(6))
     assert again.last_prediction is not None  # tracking again...
     assert not again.pendulum.started  # ...a new track: the smoother predicts until it has lasted again
+
+
+def test_a_still_cable_coasts_on_the_settled_pendulum_not_on_the_smoother() -> None:
+    """No events for 200 ms (a cable hanging still): the smoother lapses after max_measurement_age_ms,
+    the settled pendulum's estimate stays valid until pendulum_coast_ms after its last correction, and
+    the direction it gives is where the cable was."""
+    config = Config.model_validate({"estimator": {"max_measurement_age_ms": 60.0, "pendulum_coast_ms": 150.0}})
+    est = CableEstimator(config)
+    track, period, rng = AttitudeTrack.level(), est.update_period_us, np.random.default_rng(8)
+    for k in range(160):
+        t_now = (k + 1) * period
+        estimate = est.update(_cable_events(t_now - period, t_now, 150, rng), t_now, track)
+    assert estimate.valid and est.pendulum.corrections >= config.estimator.pendulum_estimate_after
+    last_seen = cable_vector(estimate.phi_L, estimate.theta_L)
+    valid_until = None
+    for k in range(160, 200):
+        t_now = (k + 1) * period
+        estimate = est.update(make_events([], [], [], []), t_now, track)  # the window empties in 25 ms
+        if estimate.valid:
+            valid_until = t_now
+            assert cable_vector(estimate.phi_L, estimate.theta_L) == pytest.approx(last_seen, abs=np.radians(0.5))
+    corrected = est.pendulum.corrected_us
+    assert valid_until is not None and corrected > 160 * period - 30_000
+    assert corrected + 145_000 <= valid_until <= corrected + 150_000  # coasted 150 ms, far past the smoother's 60
+    assert est.history.newest_us == corrected
+
+
+HANGING_V = 148  # the end of a cable hanging straight below the default mount (0.03 deg off)
+
+
+def _noise(t0_us: int, t1_us: int, rng: np.random.Generator, per_ms: int = 10) -> np.ndarray:
+    """Sensor noise: single events anywhere on the sensor, per_ms of them a millisecond."""
+    n = per_ms * (t1_us - t0_us) // 1000
+    t = np.sort(rng.integers(t0_us + 1, t1_us + 1, n))
+    return make_events(t, rng.integers(0, 346, n), rng.integers(0, 260, n), rng.integers(0, 2, n))
+
+
+def test_a_quiet_cable_keeps_its_track_and_its_estimate() -> None:
+    """The cable hangs still for a second: the camera streams only noise. Those updates are not misses:
+    the gate stays where the cable is, the settled pendulum stays the estimate, valid throughout, and
+    when the cable moves again the same track (the same pendulum) takes it. The cable hangs straight
+    (a still cable held off the vertical would swing in the model, as it would in the air)."""
+    config = Config.model_validate({"estimator": {"max_measurement_age_ms": 60.0}})
+    est = CableEstimator(config)
+    track, period, rng = AttitudeTrack.level(), est.update_period_us, np.random.default_rng(9)
+    for k in range(160):
+        t_now = (k + 1) * period
+        estimate = est.update(_cable_events(t_now - period, t_now, HANGING_V, rng), t_now, track)
+    settled = est.pendulum.corrections
+    assert settled >= config.estimator.pendulum_estimate_after
+    before, still = est.last_prediction, cable_vector(estimate.phi_L, estimate.theta_L)
+    for k in range(160, 360):
+        t_now = (k + 1) * period
+        estimate = est.update(_noise(t_now - period, t_now, rng), t_now, track)
+        assert estimate.valid, k
+        assert est.last_prediction == pytest.approx(before, abs=1.0)
+        assert cable_vector(estimate.phi_L, estimate.theta_L) == pytest.approx(still, abs=np.radians(0.2))
+        if k == 170:  # the window (25 ms) has let the cable's last events go
+            settled = est.pendulum.corrections
+        if k > 170:
+            assert not estimate.detected and est.pendulum.corrections == settled  # nothing seen or corrected
+    for k in range(360, 380):
+        t_now = (k + 1) * period
+        estimate = est.update(_cable_events(t_now - period, t_now, HANGING_V, rng), t_now, track)
+        assert estimate.valid and estimate.detected
+    assert est.pendulum.corrections > settled  # the same track: no re-acquisition, no restart
 
 
 def test_before_the_smoother_is_valid_one_short_end_does_not_move_the_gate() -> None:
