@@ -233,7 +233,7 @@ class CableEstimator:
             voxels = self.window.all_voxels()
             found = track_cable(voxels, self._line, held, self.config.estimator, self._attach_h)
             tracked = True
-            if found is None and self._quiet(voxels, self._line, predicted):
+            if found is None and self._quiet(labels, voxels, self._line, predicted):
                 self._stay_still(t_now_us, R_WB)
                 return None  # not a miss: the cable is where it was
         if found is not None and predicted is None:
@@ -260,20 +260,27 @@ class CableEstimator:
         )
         return self.last_measurement
 
-    def _quiet(self, voxels: VoxelCloud, line: CableLine, predicted: tuple[float, float]) -> bool:
+    def _quiet(
+        self, labels: npt.NDArray[np.int64], voxels: VoxelCloud, line: CableLine, predicted: tuple[float, float]
+    ) -> bool:
         """The settled track's cable makes (almost) no events: at most quiet_max_events in the band
-        around its last line (line_support_px) within gate_px of where its end is expected, while the
-        camera streams (sensor noise elsewhere).
+        around its last line (line_support_px) within gate_px of where its end is expected, no cluster
+        of mixed polarity anywhere, while the camera streams (sensor noise elsewhere).
 
         A DVS sees change only, so a cable that hangs still is silent, and that silence says where it
         is: where it was. The dry run's hovers went 0.2-0.8 s without a detection; missed, those updates
         re-acquired the track and the estimate lapsed, and the NMPC flew on a stale state (end-to-end
         latency p99 400 ms in 2 of 10 runs of the 4 m hop). Any motion of the cable, or of textured
         ground behind it, fills the band with events. Without events at all (the camera gone) nothing
-        is quiet: the estimate lapses pendulum_coast_ms after the last correction.
+        is quiet: the estimate lapses pendulum_coast_ms after the last correction. A cable that moved
+        away from where it is expected (the gate lost it) is not quiet either: it makes clusters
+        elsewhere, and those updates are misses, so the track is re-acquired; judged by the band alone,
+        a gate left behind would have held its track for as long as the cable stayed away.
         """
         est = self.config.estimator
         if not self._streaming or self.pendulum.corrections < est.pendulum_estimate_after:
+            return False
+        if labels.size and int(np.bincount(labels).max()) >= est.min_cluster_size:
             return False
         band = np.abs(line.across(voxels.u, voxels.v)) <= est.line_support_px
         near = np.hypot(voxels.u - predicted[0], voxels.v - predicted[1]) <= est.gate_px

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -128,8 +130,13 @@ def _cable_events(t0_us: int, t1_us: int, v_end: int, rng: np.random.Generator) 
 def _run(est: CableEstimator, ends: list[int | None], rng: np.random.Generator) -> list[float]:
     """One 5 ms update per entry of `ends` (the cable's visible end, v px, or None: no events); the
     measured end's v."""
+    return _run_from(est, 0, ends, rng)
+
+
+def _run_from(est: CableEstimator, first: int, ends: list[int | None], rng: np.random.Generator) -> list[float]:
+    """_run from update `first` on (a run continued)."""
     track, period, seen = AttitudeTrack.level(), est.update_period_us, []
-    for k, v_end in enumerate(ends):
+    for k, v_end in enumerate(ends, start=first):
         t_now = (k + 1) * period
         events = make_events([], [], [], []) if v_end is None else _cable_events(t_now - period, t_now, v_end, rng)
         est.update(events, t_now, track)
@@ -379,6 +386,40 @@ def test_a_quiet_cable_keeps_its_track_and_its_estimate() -> None:
         estimate = est.update(_cable_events(t_now - period, t_now, HANGING_V, rng), t_now, track)
         assert estimate.valid and estimate.detected
     assert est.pendulum.corrections > settled  # the same track: no re-acquisition, no restart
+
+
+def _swung_cable_events(t0_us: int, t1_us: int, end: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """_cable_events for a cable swung sideways: the image line from the attachment point (173, -245
+    px for the default mount) through `end`, from there to the bottom border."""
+    rows = np.arange(end[1], 260)
+    n = rows.size * 4 * (t1_us - t0_us) // 1000
+    v = rng.choice(rows, n)
+    u = np.rint(end[0] + (v - end[1]) * (end[0] - 173) / (end[1] + 245)).astype(np.int64)
+    t = np.sort(rng.integers(t0_us + 1, t1_us + 1, n))
+    return make_events(t, u + rng.integers(-1, 2, n), v, rng.integers(0, 2, n))
+
+
+def test_a_cable_gone_from_the_gate_is_not_quiet() -> None:
+    """The settled track's band near where the cable is expected goes empty while two lines as large as
+    each other show up 60 px to either side (beyond the gate; neither dominant, so neither takes over):
+    that is no still cable. Those updates are misses and the track is re-acquired, not held at the
+    empty gate with a valid estimate."""
+    est = CableEstimator(Config.model_validate({}))
+    track, period, rng = AttitudeTrack.level(), est.update_period_us, np.random.default_rng(10)
+    _run(est, [HANGING_V] * 160, rng)
+    assert est.pendulum.corrections >= est.config.estimator.pendulum_estimate_after
+    expected = est.last_prediction
+    assert expected is not None
+    held_at_the_gate = 0
+    for k in range(160, 200):
+        t_now = (k + 1) * period
+        events = np.sort(np.concatenate([_swung_cable_events(t_now - period, t_now, (233, 160), rng),
+                                         _swung_cable_events(t_now - period, t_now, (113, 160), rng)]), order="t")
+        estimate = est.update(events, t_now, track)
+        p = est.last_prediction
+        held_at_the_gate += int(p is not None and math.dist(p, expected) < 20.0 and estimate.valid)
+    assert est.last_prediction is None or math.dist(est.last_prediction, expected) > 40.0
+    assert held_at_the_gate <= est.config.estimator.reacquire_after + 5  # the misses ran out, then re-acquiring
 
 
 def test_before_the_smoother_is_valid_one_short_end_does_not_move_the_gate() -> None:
