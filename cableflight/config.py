@@ -164,7 +164,8 @@ class EstimatorConfig(_Section):
     # max_measurement_age_ms bounds the smoother's extrapolation, which runs away.
     pendulum_coast_ms: float = Field(default=250.0, gt=0.0)
     # A settled track whose band near the expected end holds at most this many events (sensor noise, a
-    # hot pixel) while the camera streams is a still cable: not a miss, and the estimate carries on.
+    # hot pixel) while the camera streams, and no mixed-polarity cluster anywhere, is a still cable: not
+    # a miss, and the estimate carries on.
     quiet_max_events: float = Field(default=20.0, ge=0.0)
     pendulum_position_gain: float = Field(default=0.05, gt=0.0, le=1.0)
     pendulum_rate_gain: float = Field(default=0.001, ge=0.0, le=1.0)
