@@ -241,7 +241,8 @@ class CableEstimator:
                 found = None
             else:
                 self._track_length = 0  # a new track: what it sees first may be ground, not the load
-                self.pendulum.stop()  # the old track's pendulum: the new one starts it afresh
+                if not (self._pendulum_settled() and self._coasting_within(t_now_us)):
+                    self.pendulum.stop()  # the old track's pendulum: the new one starts it afresh
         if found is None:
             self._misses += 1
             return None
@@ -278,7 +279,7 @@ class CableEstimator:
         a gate left behind would have held its track for as long as the cable stayed away.
         """
         est = self.config.estimator
-        if not self._streaming or self.pendulum.corrections < est.pendulum_estimate_after:
+        if not self._streaming or not self._pendulum_settled():
             return False
         if labels.size and int(np.bincount(labels).max()) >= est.min_cluster_size:
             return False
@@ -510,8 +511,7 @@ class CableEstimator:
         model, damped, carried on along the thrust axis: through such a gap it stays where the cable is.
         """
         state = self._settled_pendulum(t_now_us, R_WB)
-        still_us = max(self.pendulum.corrected_us, self._quiet_us or 0)  # a quiet update tells as much
-        if state is None or t_now_us - still_us > self.config.estimator.pendulum_coast_ms * 1000:
+        if state is None or not self._coasting_within(t_now_us):
             nan = float("nan")
             return CableEstimate(t_now_us, nan, nan, nan, nan, nan, nan, detected, False, candidates, cluster)
         n_W, n_W_dot = state
@@ -529,6 +529,23 @@ class CableEstimator:
             detected, valid, candidates, cluster,
         )
 
+    def _pendulum_settled(self) -> bool:
+        """The pendulum has taken pendulum_estimate_after corrections since it (re)started: it is the estimate."""
+        return self.pendulum.corrections >= self.config.estimator.pendulum_estimate_after
+
+    def _coasting_within(self, t_now_us: int) -> bool:
+        """The pendulum was corrected, or its cable quiet (_quiet tells as much), pendulum_coast_ms ago or less.
+
+        Within it the settled pendulum is carried on as the estimate, and into a new track: a track that is
+        re-acquired 10 updates after the last detection often starts on a wrong end, as young tracks do
+        (outdoor seed 167 at 1.43 s: the turning load end quiet, the new track on the cable's near part 50
+        px short, theta_L 10-16 deg off for 0.35 s while the old pendulum still had the load). Carried
+        into it, the pendulum takes the new track's ends as corrections, capped: the right ones move it
+        at once, a run of wrong ones at most by the cap until it loses lock and starts afresh.
+        """
+        still_us = max(self.pendulum.corrected_us, self._quiet_us or 0)
+        return t_now_us - still_us <= self.config.estimator.pendulum_coast_ms * 1000
+
     def _settled_pendulum(self, t_now_us: int, R_WB: FloatArray) -> tuple[FloatArray, FloatArray] | None:
         """The pendulum's direction and rate now, once it has taken pendulum_estimate_after corrections
         since it (re)started: then it is the estimate, not the smoother.
@@ -540,7 +557,7 @@ class CableEstimator:
         against the load's 11.5 / 15.9, theta_L 2.4 deg off 0.3 s later; 1.02 deg RMSE with the
         pendulum as the estimate from its start, 0.74 after 60 corrections, 0.72 after 100).
         """
-        if self.pendulum.corrections < self.config.estimator.pendulum_estimate_after:
+        if not self._pendulum_settled():
             return None
         return self.pendulum.state_at(t_now_us, R_WB[:, 2])
 

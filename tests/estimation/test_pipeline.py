@@ -310,16 +310,21 @@ def test_the_pendulum_is_the_estimate_once_it_has_settled() -> None:
     assert est.pendulum.started and before >= settle and after > 20
 
 
-def test_the_pendulum_is_carried_through_a_loss_and_starts_afresh_with_a_new_track() -> None:
-    lost = [150] * 100 + [None] * 20
+def test_a_track_re_acquired_within_the_coast_keeps_the_settled_pendulum_one_after_it_starts_afresh() -> None:
+    coast_updates = 50  # pendulum_coast_ms = 250 by default
+    settled = [150] * 160
     est = CableEstimator(Config.model_validate({}))
-    _run(est, lost, np.random.default_rng(6))
+    _run(est, settled + [None] * 20, np.random.default_rng(6))
     assert est.last_prediction is None  # re-acquiring: no gate...
     assert est.pendulum.started  # ...but nothing has been seen elsewhere: the old track's state is carried
-    again = CableEstimator(Config.model_validate({}))
-    _run(again, lost + [150] * 10, np.random.default_rng(6))
-    assert again.last_prediction is not None  # tracking again...
-    assert not again.pendulum.started  # ...a new track: the smoother predicts until it has lasted again
+    at_the_loss = est.pendulum.corrections
+    _run_from(est, 180, [150] * 10, np.random.default_rng(7))
+    assert est.last_prediction is not None  # tracking again (a new track, 100 ms after the loss)...
+    assert est.pendulum.corrections > at_the_loss  # ...on the same pendulum, still the estimate
+    late = CableEstimator(Config.model_validate({}))
+    _run(late, settled + [None] * (coast_updates + 10) + [150] * 10, np.random.default_rng(6))
+    assert late.last_prediction is not None  # tracking again, 300 ms after the loss...
+    assert not late.pendulum.started  # ...afresh: the smoother predicts until the new track has lasted
 
 
 def test_a_still_cable_coasts_on_the_settled_pendulum_not_on_the_smoother() -> None:
@@ -410,16 +415,16 @@ def test_a_cable_gone_from_the_gate_is_not_quiet() -> None:
     assert est.pendulum.corrections >= est.config.estimator.pendulum_estimate_after
     expected = est.last_prediction
     assert expected is not None
-    held_at_the_gate = 0
+    re_acquiring = []
     for k in range(160, 200):
         t_now = (k + 1) * period
         events = np.sort(np.concatenate([_swung_cable_events(t_now - period, t_now, (233, 160), rng),
                                          _swung_cable_events(t_now - period, t_now, (113, 160), rng)]), order="t")
-        estimate = est.update(events, t_now, track)
-        p = est.last_prediction
-        held_at_the_gate += int(p is not None and math.dist(p, expected) < 20.0 and estimate.valid)
-    assert est.last_prediction is None or math.dist(est.last_prediction, expected) > 40.0
-    assert held_at_the_gate <= est.config.estimator.reacquire_after + 5  # the misses ran out, then re-acquiring
+        est.update(events, t_now, track)
+        if est.last_prediction is None:
+            re_acquiring.append(k)
+    # The window lets the old cable's events go in 5 updates, then reacquire_after misses.
+    assert re_acquiring and re_acquiring[0] <= 160 + 5 + est.config.estimator.reacquire_after + 2
 
 
 def test_before_the_smoother_is_valid_one_short_end_does_not_move_the_gate() -> None:
