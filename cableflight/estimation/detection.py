@@ -487,15 +487,24 @@ def _held_on(
 
 
 def _on_line(found: CableDetection, other: CableDetection, settings: EstimatorConfig) -> bool:
-    """found's end lies in the band of other's line, beyond other's end (towards the load).
+    """found's end lies within FURTHER_BAND_RATIO x line_support_px of other's line, beyond other's end
+    (towards the load).
 
     At a turning point the part of the cable near the camera can still make many mixed-polarity voxels
     while the load's end, the slowest part of it in the image, makes few, and a quiet stretch no walk
     bridges (120 px in outdoor seed 1's last 50 ms) splits them: the near part then outweighs the
-    load's end by far without being a different line.
+    load's end by far without being a different line. Each of the two lines is fitted to its own part,
+    so at the load's end they can lie a line's width or two apart: outdoor seed 404 at 1.685 s, the
+    near part's line 4 px to one side of the true end and the load's detection 4 px to the other, 8 px
+    apart; within the band (4 px) that counted as another line, it took over for 100 ms and dragged
+    the pendulum 6.5 deg off (2.11 deg theta_L), seed 245 likewise in its first 0.5 s (6.64). With
+    the band _further_along uses for a piece of the same line (12 px): 404 1.27, 245 0.36 deg, 125
+    3.37 -> 2.44, 45, 154, 304 and 378 0.1-0.3 deg better, 7 and 345 (failing either way) 4.33 ->
+    4.77 and 4.20 -> 4.35, the other 92 of 101 cached outdoor scenes identical; 8 px mended neither.
     """
     u, v = float(found.end[0]), float(found.end[1])
-    return abs(other.line.across_at(u, v)) <= settings.line_support_px and other.line.along_at(u, v) > other.end_along
+    band = FURTHER_BAND_RATIO * settings.line_support_px
+    return abs(other.line.across_at(u, v)) <= band and other.line.along_at(u, v) > other.end_along
 
 
 def _dominant(w: _Window, found: CableDetection) -> bool:
