@@ -54,7 +54,7 @@ END_TIME_REACH = 1.0
 FALL_BACK_RATIO = 2.0
 # The end last seen is held once the track has lasted this share of the Bezier's history: a younger track
 # may still be on ground texture.
-HOLD_AFTER_HISTORY_SHARE = 0.7
+HOLD_AFTER_HISTORY_SHARE = 0.4
 
 
 class AttitudeSource(Protocol):
@@ -348,9 +348,12 @@ class CableEstimator:
         for 160 ms in a trial of a looser hold (outdoor seed 7, 3.26 s). The whole history (the earlier
         rule) left a young track nothing to hold: outdoor seed 56's load end went quiet 60 detections
         into the track, the walk fell back 32 px and the cable's near part took over (0.43-0.69 s,
-        theta_L up to 12 deg off; 2.80 -> 1.04 deg). 40 % (what the estimate needs to be valid)
-        re-opened seed 7's case (2.26 -> 2.75 deg); 50 % and 70 % did as well as each other on seeds
-        1-60 except seeds 6 and 34 (1.39 -> 1.59, 1.10 -> 1.41 at 50 %).
+        theta_L up to 12 deg off; 2.80 -> 1.04 deg). It was 70 %: 40 % then re-opened seed 7's case
+        (2.26 -> 2.75 deg). With the pendulum as the estimate, carried into re-acquired tracks, 40 %
+        gave 106 of the 121 cached outdoor scenes both bounds against 105, none broken (125 2.44 ->
+        1.07, 378 1.47 -> 1.17 deg; seed 7 4.77 -> 4.75; the largest loss 213, 1.42 -> 1.52), and on
+        eight fresh seeds of 441-452 7 of 8 either way (theta_L mean 1.19 -> 1.10: 451 4.04 -> 3.07,
+        442 1.39 -> 1.61). 50 % did not mend 125 (2.60).
         """
         if self._last_seen is None or self._track_length < HOLD_AFTER_HISTORY_SHARE * self.history.capacity:
             return None

@@ -188,14 +188,14 @@ def test_an_end_falling_back_in_quick_steps_is_held_until_the_load_can_have_move
     assert all(v == pytest.approx(184.0, abs=3.0) for v in seen[second:])
 
 
-def test_a_quiet_load_end_is_held_once_the_track_has_lasted_most_of_the_bezier_history() -> None:
-    # The quiet load end of the first test, on a track 85 detections old (the Bezier holds 100): held.
-    # On one 60 detections old (less than HOLD_AFTER_HISTORY_SHARE of them) it may still be on ground
-    # texture, and nothing is held yet.
+def test_a_quiet_load_end_is_held_once_the_track_has_lasted_a_share_of_the_bezier_history() -> None:
+    # The quiet load end of the first test, on a track 50 detections old (the Bezier holds 100, the
+    # hold starts at HOLD_AFTER_HISTORY_SHARE = 40 %): held. On one 30 detections old it may still be
+    # on ground texture, and nothing is held yet.
     config = Config.model_validate({})
-    seen = _run(CableEstimator(config), [150] * 85 + [180] * 8, np.random.default_rng(1))
+    seen = _run(CableEstimator(config), [150] * 50 + [180] * 8, np.random.default_rng(1))
     assert all(v == pytest.approx(150.0, abs=3.0) for v in seen[-3:])
-    seen = _run(CableEstimator(config), [150] * 60 + [180] * 8, np.random.default_rng(1))
+    seen = _run(CableEstimator(config), [150] * 30 + [180] * 8, np.random.default_rng(1))
     assert all(v == pytest.approx(180.0, abs=3.0) for v in seen[-3:])
 
 
