@@ -352,7 +352,7 @@ class CableEstimator:
         (2.26 -> 2.75 deg). With the pendulum as the estimate, carried into re-acquired tracks, 40 %
         gave 106 of the 121 cached outdoor scenes both bounds against 105, none broken (125 2.44 ->
         1.07, 378 1.47 -> 1.17 deg; seed 7 4.77 -> 4.75; the largest loss 213, 1.42 -> 1.52), and on
-        eight fresh seeds of 441-452 7 of 8 either way (theta_L mean 1.19 -> 1.10: 451 4.04 -> 3.07,
+        the fresh seeds 441-452 11 of 12 either way (theta_L mean 1.04 -> 0.98: 451 4.04 -> 3.07,
         442 1.39 -> 1.61). 50 % did not mend 125 (2.60).
         """
         if self._last_seen is None or self._track_length < HOLD_AFTER_HISTORY_SHARE * self.history.capacity:
