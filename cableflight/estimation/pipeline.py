@@ -155,7 +155,6 @@ class CableEstimator:
         self._tentative: list[tuple[float, float]] = []
         self._votes: TakeOverVotes | None = None  # a far larger line elsewhere, seen in updates in a row
         self._track_length = 0  # detections since the track was last (re)acquired
-        self._streaming = False  # the latest update brought events: the camera is there
         self._quiet_us: int | None = None  # the latest update at which the tracked cable was quiet
         self.pendulum = PendulumTrack(
             PendulumSettings(
@@ -186,14 +185,13 @@ class CableEstimator:
     ) -> CableEstimate:
         """Take the events since the last update (t <= t_now_us) and estimate the cable state at t_now_us."""
         self.window.advance(events, t_now_us)
-        self._streaming = events.shape[0] > 0
         _lap(timer, "window")
         cloud = self.window.mixed_voxels()
         _lap(timer, "polarity_filter")
         labels = self.clusterer.labels(cloud)
         _lap(timer, "clustering")
         R_WB = attitude.rotation(t_now_us)
-        measurement = self._measure(cloud, labels, t_now_us, R_WB)
+        measurement = self._measure(cloud, labels, t_now_us, R_WB, streaming=events.shape[0] > 0)
         if measurement is not None:
             self._remember(measurement, attitude)
         _lap(timer, "line_fit")
@@ -216,8 +214,9 @@ class CableEstimator:
         return float(u), float(v)
 
     def _measure(
-        self, cloud: VoxelCloud, labels: npt.NDArray[np.int64], t_now_us: int, R_WB: FloatArray
+        self, cloud: VoxelCloud, labels: npt.NDArray[np.int64], t_now_us: int, R_WB: FloatArray, streaming: bool
     ) -> CableMeasurement | None:
+        """The cable's end in this window, or None; streaming: this update brought events."""
         predicted = self.last_prediction = self._prediction(t_now_us, R_WB)
         found = select_cable(
             cloud, labels, self.config.estimator, self._attach_h, predicted, self.spec.width, self.spec.height,
@@ -233,7 +232,7 @@ class CableEstimator:
             voxels = self.window.all_voxels()
             found = track_cable(voxels, self._line, held, self.config.estimator, self._attach_h)
             tracked = True
-            if found is None and self._quiet(labels, voxels, self._line, predicted):
+            if found is None and streaming and self._quiet(labels, voxels, self._line, predicted):
                 self._stay_still(t_now_us, R_WB)
                 return None  # not a miss: the cable is where it was
         if found is not None and predicted is None:
@@ -266,7 +265,7 @@ class CableEstimator:
     ) -> bool:
         """The settled track's cable makes (almost) no events: at most quiet_max_events in the band
         around its last line (line_support_px) within gate_px of where its end is expected, no cluster
-        of mixed polarity anywhere, while the camera streams (sensor noise elsewhere).
+        of mixed polarity anywhere (the caller asks only while the camera streams: sensor noise elsewhere).
 
         A DVS sees change only, so a cable that hangs still is silent, and that silence says where it
         is: where it was. The dry run's hovers went 0.2-0.8 s without a detection; missed, those updates
@@ -279,7 +278,7 @@ class CableEstimator:
         a gate left behind would have held its track for as long as the cable stayed away.
         """
         est = self.config.estimator
-        if not self._streaming or not self._pendulum_settled():
+        if not self._pendulum_settled():
             return False
         if labels.size and int(np.bincount(labels).max()) >= est.min_cluster_size:
             return False
@@ -459,8 +458,11 @@ class CableEstimator:
 
     def _pixels_now(self, R_WB_now: FloatArray) -> FloatArray:
         """Where the stored directions would appear to the camera posed as it is now, shape (N, 2)."""
-        x_C = self._in_camera(self.history.directions(), R_WB_now)
-        out: FloatArray = x_C[:, :2] / x_C[:, 2:] * self._focal + self._centre
+        return self._pinhole(self._in_camera(self.history.directions(), R_WB_now))
+
+    def _pinhole(self, x_C: FloatArray) -> FloatArray:
+        """Undistorted pixels of points in C (one, or rows), as the smoother's pixels are."""
+        out: FloatArray = x_C[..., :2] / x_C[..., 2:] * self._focal + self._centre
         return out
 
     def _estimate(
@@ -576,7 +578,7 @@ class CableEstimator:
         x_C = self._in_camera(n_W, R_WB)
         if not x_C[2] > 0.0:
             return math.nan, math.nan
-        uv = x_C[:2] / x_C[2] * self._focal + self._centre
+        uv = self._pinhole(x_C)
         return float(uv[0]), float(uv[1])
 
 

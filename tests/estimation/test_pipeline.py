@@ -116,13 +116,22 @@ def test_unix_epoch_timestamps_give_the_same_estimates(indoor_scene: SimulatedSc
     np.testing.assert_allclose(a.theta_L[both], b.theta_L[both], atol=1e-5)
 
 
+def _swung_cable_events(t0_us: int, t1_us: int, end: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """_cable_events for a cable swung sideways: the image line from the attachment point (173, -245
+    px for the default mount) through `end`, from there to the bottom border."""
+    rows = np.arange(end[1], 260)
+    n = rows.size * 4 * (t1_us - t0_us) // 1000
+    t = np.sort(rng.integers(t0_us + 1, t1_us + 1, n))
+    jitter = rng.integers(-1, 2, n)  # drawn in _cable_events' order: its tests see the same events
+    v = rng.choice(rows, n)
+    u = np.rint(end[0] + (v - end[1]) * (end[0] - 173) / (end[1] + 245)).astype(np.int64)
+    return make_events(t, u + jitter, v, rng.integers(0, 2, n))
+
+
 def _cable_events(t0_us: int, t1_us: int, v_end: int, rng: np.random.Generator) -> np.ndarray:
     """Events of a thin cable on the image line through the attachment point (u = 173 for the default
     mount), from the bottom border up to v_end, both polarities in every 3-px voxel row: 4 per row and ms."""
-    rows = np.arange(v_end, 260)
-    n = rows.size * 4 * (t1_us - t0_us) // 1000
-    t = np.sort(rng.integers(t0_us + 1, t1_us + 1, n))
-    return make_events(t, 173 + rng.integers(-1, 2, n), rng.choice(rows, n), rng.integers(0, 2, n))
+    return _swung_cable_events(t0_us, t1_us, (173, v_end), rng)
 
 
 def _run(est: CableEstimator, ends: list[int | None], rng: np.random.Generator) -> list[float]:
@@ -389,17 +398,6 @@ def test_a_quiet_cable_keeps_its_track_and_its_estimate() -> None:
         estimate = est.update(_cable_events(t_now - period, t_now, HANGING_V, rng), t_now, track)
         assert estimate.valid and estimate.detected
     assert est.pendulum.corrections > settled  # the same track: no re-acquisition, no restart
-
-
-def _swung_cable_events(t0_us: int, t1_us: int, end: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
-    """_cable_events for a cable swung sideways: the image line from the attachment point (173, -245
-    px for the default mount) through `end`, from there to the bottom border."""
-    rows = np.arange(end[1], 260)
-    n = rows.size * 4 * (t1_us - t0_us) // 1000
-    v = rng.choice(rows, n)
-    u = np.rint(end[0] + (v - end[1]) * (end[0] - 173) / (end[1] + 245)).astype(np.int64)
-    t = np.sort(rng.integers(t0_us + 1, t1_us + 1, n))
-    return make_events(t, u + rng.integers(-1, 2, n), v, rng.integers(0, 2, n))
 
 
 def test_a_cable_gone_from_the_gate_is_not_quiet() -> None:
