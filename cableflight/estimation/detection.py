@@ -232,9 +232,9 @@ def _lower_end(
     if predicted_uv is None:
         return lower_end(along, start, settings.line_max_gap_px)
     gaps = (settings.line_max_gap_px, settings.line_short_gap_px, settings.line_long_gap_px)
-    ends = lower_ends(along, start, np.array(gaps))
+    ends = lower_ends(along, start, np.array(gaps)).tolist()
     s_pred = line.along_at(*predicted_uv)
-    return float(ends[int(np.argmin(np.abs(ends - s_pred)))])  # ties keep the usual gap (first)
+    return float(min(ends, key=lambda s: abs(s - s_pred)))  # ties keep the usual gap (first)
 
 
 def _along_line(w: _Window, line: CableLine) -> npt.NDArray[np.intp]:

@@ -90,12 +90,12 @@ def lower_end(along: FloatArray, start: float, max_gap_px: float) -> float:
 
 
 def lower_ends(along: FloatArray, start: float, max_gaps_px: FloatArray) -> FloatArray:
-    """lower_end for several largest gaps at once (one sort of the points)."""
-    s = np.sort(along)
-    ahead = s[s > start]
+    """lower_end for several largest gaps at once (one sort of the points beyond start)."""
     out = np.full(max_gaps_px.shape, start)
+    ahead = along[along > start]
     if ahead.size == 0:
-        return out
+        return out  # four walks in five from a seed's own end: nothing to sort
+    ahead.sort()
     gaps = np.diff(np.concatenate([[start], ahead]))
     # For each largest gap, the first step that exceeds it (ahead.size when none does).
     over = gaps[None, :] > max_gaps_px[:, None]
