@@ -106,8 +106,8 @@ class PendulumTrack:
         return self._corrected_us
 
     def start(self, t_us: int, n_W: FloatArray, n_W_dot: FloatArray) -> None:
-        """Take the state: a direction and a rate (the estimator starts it at rest, see
-        CableEstimator._start_pendulum)."""
+        """Take the state: a direction and a rate (the estimator's choice of rate, the smoother's or
+        none: CableEstimator._start_pendulum)."""
         n = _normalized(_vec(n_W))
         self._n, self._n_dot, self._t_us = n, _capped(_tangent(n, _vec(n_W_dot))), t_us
         self._corrected_us = t_us

@@ -155,7 +155,7 @@ class CableEstimator:
         self._tentative: list[tuple[float, float]] = []
         self._votes: TakeOverVotes | None = None  # a far larger line elsewhere, seen in updates in a row
         self._track_length = 0  # detections since the track was last (re)acquired
-        self._quiet_us: int | None = None  # the latest update at which the tracked cable was quiet
+        self._quiet_us = 0  # the latest update at which the tracked cable was quiet (0: never)
         self.pendulum = PendulumTrack(
             PendulumSettings(
                 length_m=self.geometry.length_m,
@@ -169,7 +169,7 @@ class CableEstimator:
         )
         self.last_measurement: CableMeasurement | None = None
         self.last_prediction: tuple[float, float] | None = None  # where the latest update expected the end
-        self.last_fit: BezierFit | None = None  # the smoother's latest fit (the estimate until the pendulum starts)
+        self.last_fit: BezierFit | None = None  # the smoother's latest fit (the estimate until the pendulum settles)
 
     @property
     def update_period_us(self) -> int:
@@ -548,7 +548,7 @@ class CableEstimator:
         into it, the pendulum takes the new track's ends as corrections, capped: the right ones move it
         at once, a run of wrong ones at most by the cap until it loses lock and starts afresh.
         """
-        still_us = max(self.pendulum.corrected_us, self._quiet_us or 0)
+        still_us = max(self.pendulum.corrected_us, self._quiet_us)
         return t_now_us - still_us <= self.config.estimator.pendulum_coast_ms * 1000
 
     def _settled_pendulum(self, t_now_us: int, R_WB: FloatArray) -> tuple[FloatArray, FloatArray] | None:
