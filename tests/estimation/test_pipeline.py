@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Iterator, Sequence
+
 import numpy as np
 import pytest
 
@@ -134,21 +137,36 @@ def _cable_events(t0_us: int, t1_us: int, v_end: int, rng: np.random.Generator) 
     return _swung_cable_events(t0_us, t1_us, (173, v_end), rng)
 
 
+def _updates(
+    est: CableEstimator, ends: Sequence[int | None], rng: np.random.Generator, first: int = 0
+) -> Iterator[tuple[int, CableEstimate]]:
+    """One 5 ms update per entry of `ends` (the cable's visible end, v px, or None: no events), level,
+    from update `first` on: each update's time and estimate, as it is made."""
+    track, period = AttitudeTrack.level(), est.update_period_us
+    for k, v_end in enumerate(ends, start=first):
+        t_now = (k + 1) * period
+        events = make_events([], [], [], []) if v_end is None else _cable_events(t_now - period, t_now, v_end, rng)
+        yield t_now, est.update(events, t_now, track)
+
+
+def _seen_v(est: CableEstimator) -> float:
+    """The latest measured end's v (NaN before any)."""
+    return est.last_measurement.v if est.last_measurement is not None else float("nan")
+
+
 def _run(est: CableEstimator, ends: list[int | None], rng: np.random.Generator) -> list[float]:
-    """One 5 ms update per entry of `ends` (the cable's visible end, v px, or None: no events); the
-    measured end's v."""
+    """_updates over `ends`: the measured end's v after each."""
     return _run_from(est, 0, ends, rng)
 
 
 def _run_from(est: CableEstimator, first: int, ends: list[int | None], rng: np.random.Generator) -> list[float]:
     """_run from update `first` on (a run continued)."""
-    track, period, seen = AttitudeTrack.level(), est.update_period_us, []
-    for k, v_end in enumerate(ends, start=first):
-        t_now = (k + 1) * period
-        events = make_events([], [], [], []) if v_end is None else _cable_events(t_now - period, t_now, v_end, rng)
-        est.update(events, t_now, track)
-        seen.append(est.last_measurement.v if est.last_measurement is not None else float("nan"))
-    return seen
+    return [_seen_v(est) for _ in _updates(est, ends, rng, first)]
+
+
+def _last(updates: Iterator[tuple[int, CableEstimate]]) -> CableEstimate:
+    """The estimate of the last of these updates."""
+    return deque(updates, maxlen=1)[0][1]
 
 
 def test_an_end_that_jumps_outwards_is_measured_but_not_held_against_the_walk_back() -> None:
@@ -239,10 +257,7 @@ def _until_the_pendulum_starts(
     est: CableEstimator, ends: list[int], rng: np.random.Generator
 ) -> tuple[int, CableEstimate]:
     """Updates as in _run until the pendulum has started: the time and estimate of that update."""
-    track, period = AttitudeTrack.level(), est.update_period_us
-    for k, v_end in enumerate(ends):
-        t_now = (k + 1) * period
-        estimate = est.update(_cable_events(t_now - period, t_now, v_end, rng), t_now, track)
+    for t_now, estimate in _updates(est, ends, rng):
         if est.pendulum.started:
             return t_now, estimate
     raise AssertionError("the pendulum never started")
@@ -292,12 +307,8 @@ def test_the_pendulum_is_the_estimate_once_it_has_settled() -> None:
     camera sees that direction's load."""
     est = CableEstimator(Config.model_validate({}))
     settle = est.config.estimator.pendulum_estimate_after
-    track, period = AttitudeTrack.level(), est.update_period_us
-    rng = np.random.default_rng(3)
     before = after = 0
-    for k in range(150):
-        t_now = (k + 1) * period
-        estimate = est.update(_cable_events(t_now - period, t_now, 150 + k // 4, rng), t_now, track)
+    for t_now, estimate in _updates(est, [150 + k // 4 for k in range(150)], np.random.default_rng(3)):
         if not estimate.valid:
             continue
         state = est.pendulum.state_at(t_now, np.array([0.0, 0.0, 1.0]))
@@ -340,16 +351,12 @@ def test_a_still_cable_coasts_on_the_settled_pendulum_not_on_the_smoother() -> N
     the direction it gives is where the cable was."""
     config = Config.model_validate({"estimator": {"max_measurement_age_ms": 60.0, "pendulum_coast_ms": 150.0}})
     est = CableEstimator(config)
-    track, period, rng = AttitudeTrack.level(), est.update_period_us, np.random.default_rng(8)
-    for k in range(160):
-        t_now = (k + 1) * period
-        estimate = est.update(_cable_events(t_now - period, t_now, 150, rng), t_now, track)
+    rng, period = np.random.default_rng(8), est.update_period_us
+    estimate = _last(_updates(est, [150] * 160, rng))
     assert estimate.valid and est.pendulum.corrections >= config.estimator.pendulum_estimate_after
     last_seen = cable_vector(estimate.phi_L, estimate.theta_L)
     valid_until = None
-    for k in range(160, 200):
-        t_now = (k + 1) * period
-        estimate = est.update(make_events([], [], [], []), t_now, track)  # the window empties in 25 ms
+    for t_now, estimate in _updates(est, [None] * 40, rng, first=160):  # the window empties in 25 ms
         if estimate.valid:
             valid_until = t_now
             assert cable_vector(estimate.phi_L, estimate.theta_L) == pytest.approx(last_seen, abs=np.radians(0.5))
@@ -377,9 +384,7 @@ def test_a_quiet_cable_keeps_its_track_and_its_estimate() -> None:
     config = Config.model_validate({"estimator": {"max_measurement_age_ms": 60.0}})
     est = CableEstimator(config)
     track, period, rng = AttitudeTrack.level(), est.update_period_us, np.random.default_rng(9)
-    for k in range(160):
-        t_now = (k + 1) * period
-        estimate = est.update(_cable_events(t_now - period, t_now, HANGING_V, rng), t_now, track)
+    estimate = _last(_updates(est, [HANGING_V] * 160, rng))
     settled = est.pendulum.corrections
     assert settled >= config.estimator.pendulum_estimate_after
     before, still = est.last_prediction, cable_vector(estimate.phi_L, estimate.theta_L)
@@ -393,9 +398,7 @@ def test_a_quiet_cable_keeps_its_track_and_its_estimate() -> None:
             settled = est.pendulum.corrections
         if k > 170:
             assert not estimate.detected and est.pendulum.corrections == settled  # nothing seen or corrected
-    for k in range(360, 380):
-        t_now = (k + 1) * period
-        estimate = est.update(_cable_events(t_now - period, t_now, HANGING_V, rng), t_now, track)
+    for _, estimate in _updates(est, [HANGING_V] * 20, rng, first=360):
         assert estimate.valid and estimate.detected
     assert est.pendulum.corrections > settled  # the same track: no re-acquisition, no restart
 
@@ -428,14 +431,10 @@ def test_before_the_smoother_is_valid_one_short_end_does_not_move_the_gate() -> 
     ends seen, so the first update that sees the walk stop 30 px short leaves it at the load; the
     third in a row moves it there."""
     est = CableEstimator(Config.model_validate({}))
-    rng, track, period = np.random.default_rng(7), AttitudeTrack.level(), est.update_period_us
     ends, seen, predicted = [150] * 12 + [None] * 5 + [180] * 4, [], []
-    for k, v_end in enumerate(ends):
-        t_now = (k + 1) * period
-        events = make_events([], [], [], []) if v_end is None else _cable_events(t_now - period, t_now, v_end, rng)
-        estimate = est.update(events, t_now, track)
+    for _, estimate in _updates(est, ends, np.random.default_rng(7)):
         assert not estimate.valid
-        seen.append(est.last_measurement.v if est.last_measurement is not None else float("nan"))
+        seen.append(_seen_v(est))
         predicted.append(est.last_prediction[1] if est.last_prediction is not None else float("nan"))
     first = ends.index(180)
     assert seen[first] == pytest.approx(180.0, abs=3.0)  # measured at once: the gate holds 40 px
