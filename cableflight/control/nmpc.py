@@ -18,7 +18,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Protocol
+from typing import Any, ClassVar, Protocol, TypeAlias
 
 import casadi as ca
 import numpy as np
@@ -32,6 +32,9 @@ from cableflight.control.ocp import Ocp, OcpSpec
 __all__ = ["BACKENDS", "CondensedRti", "HpipmRti", "IpoptNmpc", "Nmpc", "NmpcResult", "make_nmpc"]
 
 FloatArray = npt.NDArray[np.float64]
+# A CasADi plugin's options: scalars, per-stage lists (HPIPM's nx, nu) and nested plugin tables.
+CasadiOption: TypeAlias = "bool | int | float | str | list[int] | dict[str, CasadiOption]"
+CasadiOptions: TypeAlias = dict[str, CasadiOption]
 
 
 @dataclass(frozen=True, slots=True)
@@ -312,7 +315,7 @@ class HpipmRti:
         prepare, a_sparsity = self._build_prepare()
         self._prepare = _maybe_compiled(prepare, self.options)
         N = self.ocp.N
-        qp_opts: dict[str, Any] = {
+        qp_opts: CasadiOptions = {
                    "N": N, "nx": [NX] * (N + 1), "nu": [NU] * N + [0], "ng": [0] * (N + 1), "error_on_fail": False,
                    # CasADi's interface boxes every state; "infinite" bounds become +-inf. At 1e8 HPIPM's
                    # interior point never met its tolerance, at 1e4 (far beyond any step) it converges.
@@ -379,10 +382,10 @@ class IpoptNmpc:
         self.ocp = Ocp(spec)
         w, p, cost, gaps = self.ocp.symbolic()
         nlp: dict[str, Any] = {"x": w, "p": p, "f": cost, "g": gaps}
-        opts: dict[str, Any] = {"expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+        opts: CasadiOptions = {"expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                 "ipopt.max_iter": self.options.ipopt_max_iter, "ipopt.tol": 1e-8}
         self._cold = ca.nlpsol("nmpc_ipopt", "ipopt", nlp, opts)
-        warm = opts | {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+        warm: CasadiOptions = opts | {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
                        "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-4}
         self._warm_solver = ca.nlpsol("nmpc_ipopt_warm", "ipopt", nlp, warm)
         self._warm = _WarmStart(self.ocp)

@@ -18,7 +18,7 @@ from cableflight.frames import GRAVITY_M_S2
 __all__ = ["PendulumState", "step_pendulum"]
 
 FloatArray = npt.NDArray[np.float64]
-_G_W = np.array([0.0, 0.0, -GRAVITY_M_S2])
+_G_W: FloatArray = np.array([0.0, 0.0, -GRAVITY_M_S2], dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True)

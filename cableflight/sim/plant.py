@@ -134,7 +134,7 @@ class Plant:
 
     @property
     def wind_m_s(self) -> FloatArray:
-        return np.asarray(self.params.wind_mean_m_s, dtype=float) + self._gust
+        return np.asarray(self.params.wind_mean_m_s, dtype=np.float64) + self._gust
 
     def load_position_m(self) -> FloatArray:
         return self.state.position_m + self.params.cable_length_m * self.state.n
