@@ -45,6 +45,16 @@ class Flight:
     async def state(self, state: FlightState, timeout_s: float = 30.0) -> None:
         await self.until(lambda: self.daemon.state is state, timeout_s, state.value)
 
+    async def sim_sleep(self, sim_s: float) -> None:
+        """Until the vehicle's clock has moved on sim_s: on a busy machine the simulation, and with it the
+        flight, runs slower than the wall, and a wall-clock window would hold less of the flight."""
+        until_s = self.vehicle.now_s + sim_s
+        await self.until(lambda: self.vehicle.now_s >= until_s, 10.0 * sim_s + 10.0, f"{sim_s:g} s of sim time")
+
+    async def targets(self, count: int, after_s: float, what: str) -> None:
+        """Until the vehicle has received `count` SET_ATTITUDE_TARGETs after its own time after_s."""
+        await self.until(lambda: self.targets_after(after_s) >= count, 30.0 + count / 10.0, f"{count} targets {what}")
+
     def targets_after(self, t_vehicle_s: float) -> int:
         """SET_ATTITUDE_TARGETs the vehicle received after its own time t."""
         return sum(1 for t, m in self.vehicle_log if t > t_vehicle_s and m == "SET_ATTITUDE_TARGET")

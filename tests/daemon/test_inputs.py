@@ -3,7 +3,6 @@ cable from the vehicle or, as against ArduPilot SITL, a pendulum driven by the t
 
 from __future__ import annotations
 
-import asyncio
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,7 @@ def test_without_a_cable_from_the_vehicle_the_camera_renders_a_pendulum_from_tel
     # As against ArduPilot SITL, which flies no load: the camera's cable hangs from the vehicle's telemetry.
     async def body(f: Flight) -> None:
         await f.state(FlightState.ACTIVE, 40.0)
-        await asyncio.sleep(4.0)
+        await f.sim_sleep(4.0)
         assert f.daemon.state is FlightState.ACTIVE
 
     fly(tmp_path, body, config=_with_daemon(sim_cable="pendulum"))
@@ -40,11 +39,16 @@ def test_without_a_cable_from_the_vehicle_the_camera_renders_a_pendulum_from_tel
 
 
 def test_a_load_cell_reading_feeds_the_nmpc_while_fresh(tmp_path: Path) -> None:
+    max_age_s = flight_config().daemon.tension_max_age_s
+
     async def body(f: Flight) -> None:
         await f.state(FlightState.ACTIVE, 40.0)
-        await asyncio.sleep(2.0)
+        await f.targets(150, f.vehicle.now_s, "with the load cell")
         f.vehicle.intervals["CABLE_STATE"] = 0.0  # the load cell (and the vehicle's cable) go quiet
-        await asyncio.sleep(1.5)
+        # The sim's clock runs no faster than the wall, so past the cell's max age on it is past it for the
+        # daemon too; then enough targets that the last ones were computed without the cell.
+        await f.sim_sleep(2.0 * max_age_s)
+        await f.targets(20, f.vehicle.now_s, "after the load cell went stale")
 
     fly(tmp_path, body, config=_with_daemon(tension_value_name="CBL_TENS"))
     commands = records(tmp_path, "command")
