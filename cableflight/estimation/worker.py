@@ -24,7 +24,7 @@ from cableflight.config import Config
 from cableflight.estimation.attitude import AttitudeTrack
 from cableflight.estimation.pipeline import CableEstimate, CableEstimator
 from cableflight.events.ring import EventRing, RingHandle
-from cableflight.events.types import EVENT_DTYPE, EventArray
+from cableflight.events.types import EVENT_DTYPE, EventArray, concat_events
 from cableflight.parent_watch import parent_alive
 
 __all__ = ["EstimatorWorker", "TimedEstimate", "WorkerStats"]
@@ -85,11 +85,11 @@ def _run(config: Config, channels: _Channels, max_backlog_us: int | None) -> Non
             if _drain_attitude(channels.attitude, samples):
                 t, r, p, y = (np.array(c) for c in zip(*samples, strict=True))
                 track = AttitudeTrack.from_samples(t, r, p, y)
-            new = ring.read()
+            new = ring.read() if ring.has_unread() else pending[:0]
             if len(new) == 0:
                 time.sleep(IDLE_SLEEP_S)
                 continue
-            pending = np.concatenate([pending, new]) if len(pending) else new
+            pending = concat_events([pending, new]) if len(pending) else new
             if next_update is None:
                 first = int(pending["t"][0])
                 next_update = first - first % period + period
@@ -171,16 +171,21 @@ class EstimatorWorker:
         except (queue.Full, ValueError):  # full, or closed by a stop in progress
             self.attitude_dropped += 1
 
-    def estimates(self, max_items: int = 1000) -> list[TimedEstimate]:
-        """Everything the worker has produced since the last call (never blocks)."""
+    def estimates(self, max_items: int = 1000, wait_s: float = 0.0) -> list[TimedEstimate]:
+        """Everything the worker has produced since the last call; with wait_s > 0, blocks (in a thread, not
+        on the event loop) up to wait_s for the first one, so a caller is woken by an estimate, not a poll."""
         out: list[TimedEstimate] = []
-        if self._channels is None:
+        channels = self._channels
+        if channels is None:  # not started, or between a stop and a restart
+            time.sleep(wait_s)
             return out
-        while len(out) < max_items:
-            try:
-                out.append(self._channels.results.get_nowait())
-            except (queue.Empty, EOFError, OSError):
-                break
+        try:
+            if wait_s > 0:
+                out.append(channels.results.get(timeout=wait_s))
+            while len(out) < max_items:
+                out.append(channels.results.get_nowait())
+        except (queue.Empty, EOFError, OSError, ValueError):  # empty, or closed by a stop or restart
+            pass
         return out
 
     def stats(self) -> WorkerStats:

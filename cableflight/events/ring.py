@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from cableflight.events.types import EVENT_DTYPE, EventArray
+from cableflight.events.types import EVENT_DTYPE, EventArray, concat_events, copy_events
 
 __all__ = ["EventRing", "RingHandle", "RingLockError", "RingStats"]
 
@@ -166,16 +166,19 @@ class EventRing:
     def _copy_in(self, start: int, events: EventArray) -> None:
         i = start % self.capacity
         first = min(len(events), self.capacity - i)
-        self._events[i : i + first] = events[:first]
-        self._events[: len(events) - first] = events[first:]
+        copy_events(self._events[i : i + first], events[:first])
+        copy_events(self._events[: len(events) - first], events[first:])
+
+    def has_unread(self) -> bool:
+        """Whether the writer has published events not read yet, without the lock: a hint for a polling
+        reader (the counter may lag a write in progress; `read` takes the lock and is exact)."""
+        return bool(self._counters[_WRITE] > self._counters[_READ])
 
     def _copy_out(self, start: int, end: int) -> EventArray:
-        n = end - start
-        if n <= 0:
-            return np.empty(0, dtype=EVENT_DTYPE)
+        n = max(0, end - start)
         i = start % self.capacity
         first = min(n, self.capacity - i)
-        return np.concatenate([self._events[i : i + first], self._events[: n - first]])
+        return concat_events([self._events[i : i + first], self._events[: n - first]])
 
     def close(self) -> None:
         """Detach; the creator also frees the memory."""

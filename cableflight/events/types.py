@@ -9,12 +9,32 @@ import numpy.typing as npt
 
 from cableflight.errors import InputFileError
 
-__all__ = ["EVENT_DTYPE", "EventArray", "Recording", "make_events", "validate_events"]
+__all__ = ["EVENT_DTYPE", "EventArray", "Recording", "concat_events", "copy_events", "make_events", "validate_events"]
 
 # Packed like the DAVIS word stream decodes: 13 bytes an event. Batches are slices (views) of one array.
 EVENT_DTYPE = np.dtype([("t", "<i8"), ("x", "<u2"), ("y", "<u2"), ("p", "u1")])
 
 EventArray = npt.NDArray[np.void]
+
+# The same bytes seen as one opaque 13-byte item: numpy copies a structured array field by field (about
+# 22 ns an event, measured), a void array as plain memory (about 2.4 ns).
+_EVENT_BYTES = np.dtype((np.void, EVENT_DTYPE.itemsize))
+
+
+def copy_events(dst: EventArray, src: EventArray) -> None:
+    """dst[:] = src for two event arrays of one length, at memory speed."""
+    dst.view(_EVENT_BYTES)[...] = src.view(_EVENT_BYTES)
+
+
+def concat_events(parts: list[EventArray]) -> EventArray:
+    """The parts, in order, as one new event array (np.concatenate goes field by field and, for a structured
+    dtype, promotes the fields in Python on every call)."""
+    out = np.empty(sum(len(p) for p in parts), dtype=EVENT_DTYPE)
+    at = 0
+    for part in parts:
+        copy_events(out[at : at + len(part)], part)
+        at += len(part)
+    return out
 
 
 def make_events(
