@@ -76,7 +76,7 @@ __all__ = ["Daemon"]
 log = get_logger("cableflight.daemon")
 FloatArray = npt.NDArray[np.float64]
 GRAVITY = 9.80665
-ESTIMATE_POLL_S = 0.001
+ESTIMATE_WAIT_S = 0.05  # the collector's thread returns this often without an estimate (stop, restart)
 GIL_SWITCH_S = 0.0005
 SWING_HOLD_S = 0.1
 COMMAND_QUEUE = 16
@@ -330,12 +330,13 @@ class Daemon:
 
     # ----------------------------------------------------------------- estimates
     async def _collect_estimates(self) -> None:
+        # A thread waits on the worker's queue, so the loop wakes once per estimate instead of polling every
+        # millisecond (1000 wake-ups a second, each taking the GIL from the solver thread mid-step).
         while True:
-            batch = self.worker.estimates()
+            batch = await asyncio.to_thread(self.worker.estimates, wait_s=ESTIMATE_WAIT_S)
             now = time.monotonic()
             for te in batch:
                 self._take_estimate(te, now)
-            await asyncio.sleep(ESTIMATE_POLL_S)
 
     def _take_estimate(self, te: TimedEstimate, now: float) -> None:
         e, view = te.estimate, self.cable

@@ -16,8 +16,6 @@ from collections import deque
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
-import numpy as np
-
 from cableflight.errors import ConfigError
 from cableflight.events.types import EventArray
 from cableflight.logs import get_logger
@@ -59,12 +57,15 @@ class EventIntake:
 
     def arrival_s(self, t_us: int) -> float:
         """When the batch holding the event at t_us reached the host (nan if it is no longer known)."""
+        # From the newest batch back: an estimate's newest event is a few batches old, and this runs on every
+        # control step under the GIL (an array of all 4096 batches took 0.3 ms a step).
+        found = math.nan
         with self._lock:
-            if not self._arrivals:
-                return math.nan
-            ts = np.fromiter((a[0] for a in self._arrivals), dtype=np.int64, count=len(self._arrivals))
-            i = int(np.searchsorted(ts, t_us, side="left"))
-            return self._arrivals[i][1] if i < len(self._arrivals) else math.nan
+            for newest_t_us, host_s in reversed(self._arrivals):
+                if newest_t_us < t_us:
+                    break
+                found = host_s
+        return found
 
     def event_age_s(self, now_s: float | None = None) -> float:
         return (time.monotonic() if now_s is None else now_s) - self.last_arrival_s
