@@ -10,6 +10,11 @@ process, NMPC, MAVLink link) flies the simulated ArduCopter (`cableflight sitl`,
 leg. Once the daemon streams, every target sent is timed against the host arrival of the newest event in the
 estimate it used (the daemon's own "sent" records). CPU is the daemon's process plus its estimator worker,
 over the same window, in cores. Both scenes run in one invocation so their ratio is taken under the same load.
+Just before each scene the same NMPC is built in this process and stepped alone at the control loop's
+100 Hz (`standalone`): the daemon's step (its "step" stage: the solve in its thread, and the hand-over back
+to the event loop) is printed against it as a ratio, which holds across these machines' 2-3x day-to-day
+changes where milliseconds do not. At 100 Hz, not back to back: on these machines a solve after 8 ms idle
+takes about 1.9x one straight after another (cold caches), and the daemon's solves come 10 ms apart.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import asyncio  # noqa: E402
 import contextlib  # noqa: E402
+import math  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -36,8 +42,11 @@ from record import append_section  # noqa: E402
 from cableflight.app import Daemon  # noqa: E402
 from cableflight.config import Config, load_config  # noqa: E402
 from cableflight.control.compiled import default_cache_dir  # noqa: E402
+from cableflight.control.loop import ControlLoop  # noqa: E402
+from cableflight.control.nmpc import make_nmpc  # noqa: E402
+from cableflight.control.ocp import spec_from_config  # noqa: E402
 from cableflight.flightlog import read_flight_log  # noqa: E402
-from cableflight.mission.states import FlightState  # noqa: E402
+from cableflight.mission.states import Action, FlightState  # noqa: E402
 from cableflight.runtime.sources import ReplayFeed  # noqa: E402
 from cableflight.sim.dry_run import DEFAULT_HOME, dry_run_config, free_port, leg_mission, start_sitl  # noqa: E402
 from cableflight.sim.recording import config_toml  # noqa: E402
@@ -57,6 +66,7 @@ class SceneResult:
     stages_ms: dict[str, np.ndarray]
     daemon_cores: float
     worker_cores: float
+    standalone_ms: np.ndarray  # the same NMPC stepped alone in this process just before the scene
 
 
 def _recording(scene: str, duration_s: float, seed: int) -> Path:
@@ -95,6 +105,23 @@ def _vehicle(config_file: Path, port: int) -> Iterator[subprocess.Popen[bytes]]:
             proc.wait(5)
 
 
+def standalone_step_ms(config: Config, steps: int = 300, period_s: float = 0.01) -> np.ndarray:
+    """The daemon's NMPC stepped alone here every period_s, from hover 40 m short of its waypoint with a small
+    swing, as the control loop calls it: each solve's time, ms (the first 50, warming up, left out)."""
+    loop = ControlLoop(make_nmpc(config.nmpc.backend, spec_from_config(config)), math.inf)
+    rng = np.random.default_rng(0)
+    vehicle, target = np.array([0.0, 0.0, 2.0, 0, 0, 0, 0, 0, 0]), np.array([40.0, 0.0, 2.0])
+    tension = config.cable.load_mass_kg * 9.80665
+    times = []
+    for i in range(steps + 50):
+        cable = np.radians([3.0 * math.sin(i / 20), 3.0 * math.cos(i / 20), 0.0, 0.0]) + 1e-3 * rng.standard_normal(4)
+        started = time.perf_counter()
+        loop.step(period_s * i, vehicle, cable, Action.CONTROL_NORMAL, target, 0.0, tension)
+        times.append(1000 * (time.perf_counter() - started))
+        time.sleep(max(0.0, period_s - (time.perf_counter() - started)))
+    return np.array(times[50:])
+
+
 async def _measure(daemon: Daemon, window_s: float) -> tuple[float, float, float, float, float]:
     """Wait for streaming, then measure over the window (or until the recording ends)."""
     async with asyncio.timeout(90):
@@ -116,6 +143,7 @@ def run_scene(scene: str, recording: Path, window_s: float, keep: Path | None = 
         state = keep / scene if keep else Path(tmp)
         state.mkdir(parents=True, exist_ok=True)
         config = _config(recording, state)
+        standalone = standalone_step_ms(config)
         config_file = state / "config.toml"
         config_file.write_text(config_toml(config), encoding="utf-8")
         port = free_port()
@@ -140,7 +168,7 @@ def run_scene(scene: str, recording: Path, window_s: float, keep: Path | None = 
     stages = {k: np.array([float(r[f"{k}_ms"]) for r in timed if r.get(f"{k}_ms") is not None])
               for k in STAGES}
     span = t1 - t0
-    return SceneResult(scene, rate, len(sent) / span, e2e, stages, cpu / span, wcpu / span)
+    return SceneResult(scene, rate, len(sent) / span, e2e, stages, cpu / span, wcpu / span, standalone)
 
 
 def _stages(r: SceneResult) -> str:
@@ -151,13 +179,18 @@ def _stages(r: SceneResult) -> str:
 
 def _table(results: list[SceneResult]) -> str:
     rows = ["| scene | events/s | targets/s | e2e p50 | p90 | p99 | max | p50 / p99: to the estimate, to the step, "
-            "step, to the wire | daemon CPU (main + estimator) |", "|---|---|---|---|---|---|---|---|---|"]
+            "step, to the wire | step p50 / standalone p50 | daemon CPU (main + estimator) |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         p50, p90, p99 = np.percentile(r.e2e_ms, [50, 90, 99]) if len(r.e2e_ms) else (np.nan,) * 3
         top = r.e2e_ms.max() if len(r.e2e_ms) else np.nan
+        step = float(np.median(r.stages_ms["step"])) if len(r.stages_ms["step"]) else np.nan
+        alone = float(np.median(r.standalone_ms))
+        cores = r.daemon_cores + r.worker_cores
         rows.append(f"| {r.scene} | {r.events_per_s / 1e6:.2f} M | {r.targets_per_s:.0f} | {p50:.1f} ms | "
                     f"{p90:.1f} ms | {p99:.1f} ms | {top:.1f} ms | {_stages(r)} | "
-                    f"{r.daemon_cores + r.worker_cores:.2f} cores ({r.daemon_cores:.2f} + {r.worker_cores:.2f}) |")
+                    f"{step:.2f} / {alone:.2f} ms = {step / alone:.2f}x | {cores:.2f} cores "
+                    f"({r.daemon_cores:.2f} + {r.worker_cores:.2f}) |")
     if len(results) == 2 and all(len(r.e2e_ms) for r in results):
         ratio = np.percentile(results[1].e2e_ms, 99) / np.percentile(results[0].e2e_ms, 99)
         rows.append(f"\n{results[1].scene} / {results[0].scene} p99 latency: {ratio:.2f}x")
@@ -182,8 +215,9 @@ def main() -> int:
     print(table)
     if not args.no_append:
         append_section("benchmarks.md", "End-to-end latency, newest event to SET_ATTITUDE_TARGET",
-                       "Target p99 <= 10 ms, the daemon under one core at outdoor rates. The simulated vehicle "
-                       "runs beside it on the same cores.", table)
+                       "Targets: p99 <= 10 ms, p50 <= 5 ms, >= 95 targets/s, the daemon (main + estimator) "
+                       "<= 0.8 cores at 1.4 Mev/s, the step within 1.5x of the standalone NMPC. The "
+                       "simulated vehicle runs beside it on the same cores.", table)
     return 0
 
 
