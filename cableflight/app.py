@@ -76,7 +76,7 @@ __all__ = ["Daemon"]
 log = get_logger("cableflight.daemon")
 FloatArray = npt.NDArray[np.float64]
 GRAVITY = 9.80665
-ESTIMATE_WAIT_S = 0.05  # the collector's thread returns this often without an estimate (stop, restart)
+ESTIMATE_WAIT_S = 0.05  # without an estimate, the collector looks for a restarted worker's new pipe this often
 GIL_SWITCH_S = 0.0005
 SWING_HOLD_S = 0.1
 COMMAND_QUEUE = 16
@@ -330,12 +330,22 @@ class Daemon:
 
     # ----------------------------------------------------------------- estimates
     async def _collect_estimates(self) -> None:
-        # A thread waits on the worker's queue, so the loop wakes once per estimate instead of polling every
-        # millisecond (1000 wake-ups a second, each taking the GIL from the solver thread mid-step).
+        # The loop's selector watches the worker's pipe, so an estimate wakes the loop once, and nothing else
+        # does: polling every millisecond took the GIL from the solver thread 1000 times a second mid-step.
+        loop = asyncio.get_running_loop()
         while True:
-            batch = await asyncio.to_thread(self.worker.estimates, wait_s=ESTIMATE_WAIT_S)
+            fd, readable = self.worker.results_fd, asyncio.Event()
+            if fd is not None:
+                loop.add_reader(fd, readable.set)
+            try:
+                with contextlib.suppress(TimeoutError):  # a restart brings a new pipe: look again now and then
+                    async with asyncio.timeout(ESTIMATE_WAIT_S):
+                        await readable.wait()
+            finally:
+                if fd is not None:
+                    loop.remove_reader(fd)
             now = time.monotonic()
-            for te in batch:
+            for te in self.worker.estimates():
                 self._take_estimate(te, now)
 
     def _take_estimate(self, te: TimedEstimate, now: float) -> None:

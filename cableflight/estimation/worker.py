@@ -2,17 +2,23 @@
 
 The daemon's event loop must never wait on the estimator, and the estimator must never wait on the GIL
 the control loop holds: so it runs in a separate process (spawned, not forked: the parent has threads).
-Events cross by `EventRing` (no pickling of event data); attitude samples (tens per second) and estimates
-(one per update, with the newest event time behind each) cross by small bounded queues. Each full queue
-drops and counts, so a stalled side never blocks the other. An update at t is run once an event newer
-than t has arrived, so every event up to t is in it, as in the offline `estimate_recording`.
+Events cross by `EventRing` (no pickling of event data); attitude samples (tens per second) by a small
+bounded queue; estimates (one per update, with the newest event time behind each) by a pipe the worker
+writes itself and the daemon's event loop watches, so an estimate wakes the loop once (a queue's feeder
+thread and a reader thread were two wake-ups more, 0.1-0.5 ms each on a busy core). Each estimate is one
+write under PIPE_BUF, which the worker makes only when the pipe has room for it, so it is atomic and never
+blocks; a full pipe or queue drops and counts, so a stalled side never blocks the other. An update at t is
+run once an event newer than t has arrived, so every event up to t is in it, as in the offline
+`estimate_recording`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import pickle
 import queue
+import select
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -30,7 +36,6 @@ from cableflight.parent_watch import parent_alive
 __all__ = ["EstimatorWorker", "TimedEstimate", "WorkerStats"]
 
 ATTITUDE_QUEUE = 512
-RESULT_QUEUE = 512
 ATTITUDE_HISTORY = 2000  # samples kept: 20 s at 100 Hz, far more than the Bezier's 0.5 s look-back
 IDLE_SLEEP_S = 0.0005
 # Further behind than this (ten updates: a start-up backlog, a burst, a stall) the worker jumps to the newest
@@ -63,7 +68,7 @@ class WorkerStats:
 class _Channels:
     ring: RingHandle
     attitude: Any
-    results: Any
+    results: Any  # the writing end of the estimates' pipe
     stop: Any
     counters: Any
 
@@ -121,10 +126,15 @@ def _drain_attitude(q: Any, samples: deque[tuple[int, float, float, float]]) -> 
         got = True
 
 
-def _offer(q: Any, item: TimedEstimate, counters: Any) -> None:
-    try:
-        q.put_nowait(item)
-    except queue.Full:
+def _offer(conn: Any, item: TimedEstimate, counters: Any) -> None:
+    """Send the estimate if the pipe has room for it in one write (then it cannot block), else drop it."""
+    data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
+    if len(data) + 4 > select.PIPE_BUF:
+        raise ValueError(f"an estimate pickles to {len(data)} bytes, more than one atomic pipe write")
+    _, writable, _ = select.select([], [conn.fileno()], [], 0)
+    if writable:
+        conn.send_bytes(data)
+    else:
         counters[_RESULTS_DROPPED] += 1
 
 
@@ -139,6 +149,7 @@ class EstimatorWorker:
         self.ring = EventRing.create(ring_capacity)
         self._process: Any = None
         self._channels: _Channels | None = None
+        self._results: Any = None  # the reading end of the estimates' pipe
         self.restarts = -1
         self.attitude_dropped = 0
 
@@ -148,11 +159,13 @@ class EstimatorWorker:
         self.ring.renew()  # the old worker may have died holding the ring's lock
         counters = self._ctx.Array("q", 4, lock=False)
         counters[_HEARTBEAT_NS] = time.monotonic_ns()
-        self._channels = _Channels(self.ring.handle, self._ctx.Queue(ATTITUDE_QUEUE), self._ctx.Queue(RESULT_QUEUE),
+        self._results, results_writer = self._ctx.Pipe(duplex=False)
+        self._channels = _Channels(self.ring.handle, self._ctx.Queue(ATTITUDE_QUEUE), results_writer,
                                    self._ctx.Event(), counters)
         self._process = self._ctx.Process(target=_run, args=(self.config, self._channels, self.max_backlog_us),
                                           name="cable-estimator", daemon=True)
         self._process.start()
+        results_writer.close()  # the worker holds it now: when the worker dies, reading ends in EOF
         self.restarts += 1
 
     @property
@@ -171,20 +184,19 @@ class EstimatorWorker:
         except (queue.Full, ValueError):  # full, or closed by a stop in progress
             self.attitude_dropped += 1
 
-    def estimates(self, max_items: int = 1000, wait_s: float = 0.0) -> list[TimedEstimate]:
-        """Everything the worker has produced since the last call; with wait_s > 0, blocks (in a thread, not
-        on the event loop) up to wait_s for the first one, so a caller is woken by an estimate, not a poll."""
+    @property
+    def results_fd(self) -> int | None:
+        """The estimates' pipe, to wait on (an event loop's add_reader); a new one after every restart."""
+        return None if self._results is None or self._results.closed else int(self._results.fileno())
+
+    def estimates(self, max_items: int = 1000) -> list[TimedEstimate]:
+        """Everything the worker has produced since the last call (never blocks)."""
         out: list[TimedEstimate] = []
-        channels = self._channels
-        if channels is None:  # not started, or between a stop and a restart
-            time.sleep(wait_s)
-            return out
+        conn = self._results
         try:
-            if wait_s > 0:
-                out.append(channels.results.get(timeout=wait_s))
-            while len(out) < max_items:
-                out.append(channels.results.get_nowait())
-        except (queue.Empty, EOFError, OSError, ValueError):  # empty, or closed by a stop or restart
+            while conn is not None and len(out) < max_items and conn.poll(0):
+                out.append(conn.recv())
+        except (EOFError, OSError):  # the worker is gone: its watchdog restarts it
             pass
         return out
 
@@ -205,10 +217,11 @@ class EstimatorWorker:
             self._process.kill()
             self._process.join(timeout_s)
         if self._channels is not None:
-            for q in (self._channels.attitude, self._channels.results):
-                with contextlib.suppress(OSError, ValueError):
-                    q.cancel_join_thread()
-                    q.close()
+            with contextlib.suppress(OSError, ValueError):
+                self._channels.attitude.cancel_join_thread()
+                self._channels.attitude.close()
+        if self._results is not None:
+            self._results.close()
         self._process = None
 
     def close(self) -> None:

@@ -110,3 +110,22 @@ def test_a_worker_far_behind_jumps_to_the_newest_update_and_says_so(indoor_scene
         assert len(t) >= 30 and np.all(np.diff(t) == worker_period(worker))
     finally:
         worker.close()
+
+
+def test_estimates_nobody_reads_are_dropped_and_counted_and_the_worker_goes_on(indoor_scene: SimulatedScene) -> None:
+    # The daemon's loop stalled: the estimates' pipe fills, and the worker must drop, not block on it.
+    worker = EstimatorWorker(indoor_scene.config, ring_capacity=1 << 21, max_backlog_us=None)
+    worker.start()
+    try:
+        worker.write_events(indoor_scene.events)  # the whole scene at once: far more estimates than fit the pipe
+        deadline = time.monotonic() + 60
+        while worker.stats().results_dropped == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        stats = worker.stats()
+        assert stats.results_dropped > 0 and stats.heartbeat_age_s < 1.0  # dropping, and still beating
+        got = worker.estimates(max_items=100_000)
+        assert got and len(got) + stats.results_dropped <= worker.stats().updates  # none counted twice
+        t = [g.estimate.t_us for g in got]
+        assert t == sorted(t)  # what did go through is whole and in order
+    finally:
+        worker.close()
