@@ -332,21 +332,27 @@ class Daemon:
     async def _collect_estimates(self) -> None:
         # The loop's selector watches the worker's pipe, so an estimate wakes the loop once, and nothing else
         # does: polling every millisecond took the GIL from the solver thread 1000 times a second mid-step.
-        loop = asyncio.get_running_loop()
-        while True:
-            fd, readable = self.worker.results_fd, asyncio.Event()
-            if fd is not None:
-                loop.add_reader(fd, readable.set)
-            try:
+        loop, readable = asyncio.get_running_loop(), asyncio.Event()
+        watched: int | None = None
+        generation = None  # the worker's restarts when the pipe was watched: a restart's new pipe may reuse the fd
+        try:
+            while True:
+                if (self.worker.restarts, self.worker.results_fd) != (generation, watched):
+                    if watched is not None:
+                        loop.remove_reader(watched)
+                    generation, watched = self.worker.restarts, self.worker.results_fd
+                    if watched is not None:
+                        loop.add_reader(watched, readable.set)
                 with contextlib.suppress(TimeoutError):  # a restart brings a new pipe: look again now and then
                     async with asyncio.timeout(ESTIMATE_WAIT_S):
                         await readable.wait()
-            finally:
-                if fd is not None:
-                    loop.remove_reader(fd)
-            now = time.monotonic()
-            for te in self.worker.estimates():
-                self._take_estimate(te, now)
+                readable.clear()
+                now = time.monotonic()
+                for te in self.worker.estimates():
+                    self._take_estimate(te, now)
+        finally:
+            if watched is not None:
+                loop.remove_reader(watched)
 
     def _take_estimate(self, te: TimedEstimate, now: float) -> None:
         e, view = te.estimate, self.cable

@@ -74,11 +74,13 @@ ARMABLE_MODES = frozenset({CopterMode.GUIDED, CopterMode.LOITER})
 FLYABLE_MODES = frozenset({CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.BRAKE,
                            CopterMode.RTL, CopterMode.LAND})
 FORCE_DISARM_MAGIC = 21196  # param2 of MAV_CMD_COMPONENT_ARM_DISARM that disarms in the air
-# Default stream intervals (s) before any SET_MESSAGE_INTERVAL, like SITL's SR0 defaults at a few Hz.
+# Default stream intervals (s) before any SET_MESSAGE_INTERVAL, like SITL's SR0 defaults at a few Hz. The
+# cable's NAMED_VALUE_FLOATs only when asked, as from an ArduPilot script: streamed unasked at 100 Hz they
+# were 670 messages a second that a daemon replaying a recording parsed for nothing (8 % of its loop).
 DEFAULT_INTERVALS_S = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 0.25, "GLOBAL_POSITION_INT": 0.25,
     "LOCAL_POSITION_NED": 0.25, "EXTENDED_SYS_STATE": 1.0, "BATTERY_STATUS": 1.0, "EKF_STATUS_REPORT": 1.0,
-    "HOME_POSITION": 5.0, "SYSTEM_TIME": 1.0, "CABLE_STATE": 0.01,
+    "HOME_POSITION": 5.0, "SYSTEM_TIME": 1.0, "CABLE_STATE": 0.0,
 }
 _STREAM_IDS = {"HEARTBEAT": mav.MAVLINK_MSG_ID_HEARTBEAT, "SYS_STATUS": mav.MAVLINK_MSG_ID_SYS_STATUS,
                "ATTITUDE": mav.MAVLINK_MSG_ID_ATTITUDE, "GLOBAL_POSITION_INT": mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
