@@ -378,10 +378,11 @@ class Daemon:
         would be replaced before it goes out is wasted CPU), and at least every 1/min_control_hz.
 
         The sender's token bucket decides: an estimate whose answer would wait for a token longer than half
-        an update period is passed over, not waited out (sleeping would step on an estimate up to one update
-        period old, 3 ms at the median, measured), and the next estimate comes about when the token does. A
-        step on a token that is nearly there sends at once: the token accrues during the solve. Stepping on
-        a clock of its own instead left solved targets waiting for the bucket (2-3 ms median, 8 ms p99)."""
+        an update period waits for a fresher estimate instead, which usually comes about when the token
+        does; if none has come by the token, the step runs on the one there is. Passing it over outright
+        lost the token's slot whenever the next estimate came late (85-90 targets a second, not 100); and a
+        step on a token that is nearly there sends at once, as the token accrues during the solve. Stepping
+        on a clock of its own instead left solved targets waiting for the bucket (2-3 ms median, 8 ms p99)."""
         period = 1.0 / self.config.daemon.min_control_hz
         slack = 0.5 * self.config.estimator.update_period_ms / 1000
         sender = self.ap.sender
@@ -389,10 +390,15 @@ class Daemon:
             try:
                 async with asyncio.timeout(period):
                     await self.estimates.get()
-                if sender.wait_s() > slack:
-                    continue  # the next estimate will be the one
             except TimeoutError:
                 pass  # no fresh estimate: step anyway (the failsafe tiers decide what the cable state is)
+            else:
+                while (token_in_s := sender.wait_s()) > slack:
+                    try:  # a fresher estimate before the token: take it, and ask again
+                        async with asyncio.timeout(token_in_s):
+                            await self.estimates.get()
+                    except TimeoutError:
+                        break  # the token is due: step on the estimate there is
             await self._control_step()
 
     def _vehicle_state(self) -> FloatArray | None:
