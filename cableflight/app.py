@@ -638,7 +638,7 @@ class Daemon:
             estimator_running_for_s=max(running_for, 0.0), ekf_position_ok=tm.ekf_position_ok,
             battery_pct=tm.battery_remaining_pct,
             references_m=(refs - self._mission_offset()) if refs is not None else np.zeros((0, 3)),
-            references_in_fence=in_fence, thrust_as_thrust=self.ap.sender.mapping.thrust_as_thrust,
+            references_in_fence=in_fence,
             max_guid_timeout_s=d.max_guid_timeout_s, estimator_ready_s=d.estimator_ready_s,
             return_below_pct=self.limits.return_below_pct)
 

@@ -259,9 +259,16 @@ class MavlinkConfig(_Section):
     max_rate_hz: float = Field(default=100.0, gt=0.0, le=1000.0)
     # A file holding the 32-byte MAVLink 2 signing key (raw, or 64 hex digits); None: unsigned.
     signing_key_file: str | None = None
-    # GUID_OPTIONS bit 3 on the vehicle: the thrust field is thrust, not a climb rate (read from the
-    # vehicle on connect too; this forces it).
+    # GUID_OPTIONS bit 3 (the thrust field read as thrust, not a climb rate) is not flown: the NMPC's model
+    # and its output are a climb rate. Only false is accepted; preflight refuses a vehicle with the bit set.
     thrust_as_thrust: bool = False
+
+    @model_validator(mode="after")
+    def _climb_rate_only(self) -> Self:
+        if self.thrust_as_thrust:
+            raise ValueError("thrust_as_thrust = true is not supported: the NMPC commands a climb rate; set it "
+                             "false and clear bit 3 of GUID_OPTIONS on the vehicle")
+        return self
 
     @model_validator(mode="after")
     def _url_parses(self) -> Self:

@@ -46,6 +46,7 @@ def test_three_sections_are_a_complete_file(tmp_path: Path) -> None:
         ("[nmpc]\nmax_cable_angle_rad = 0.3\n", "c.toml: [nmpc]: max_cable_angle_rad needs backend 'rti-hpipm'"),
         ("[vehicle]\ntau_roll_s = 0.0\n", "c.toml: [vehicle] tau_roll_s: Input should be greater than 0"),
         ("[nmpc]\nweight_position = [1.0, 2.0]\n", "c.toml: [nmpc] weight_position"),
+        ("[mavlink]\nthrust_as_thrust = true\n", "c.toml: [mavlink]: thrust_as_thrust = true is not supported"),
     ],
 )
 def test_bad_config_names_file_section_and_key(tmp_path: Path, toml: str, message: str) -> None:

@@ -46,15 +46,14 @@ class AttitudeTarget:
 
 @dataclass(frozen=True, slots=True)
 class ThrustMapping:
-    """How the thrust field is read: climb rate scaled by WPNAV_SPEED_UP/DN (cm/s), or raw thrust."""
+    """The thrust field as ArduCopter reads it with GUID_OPTIONS bit 3 clear: a climb rate scaled by
+    WPNAV_SPEED_UP/DN (cm/s). With the bit set it would be raw thrust, which the NMPC does not compute:
+    preflight refuses such a vehicle (mission/preflight.py) rather than send it a climb rate as thrust."""
 
     speed_up_cm_s: float = 250.0
     speed_dn_cm_s: float = 150.0
-    thrust_as_thrust: bool = False
 
     def thrust(self, climb_m_s: float) -> float:
-        if self.thrust_as_thrust:
-            return float(np.clip(climb_m_s, -1.0, 1.0))  # the caller then sends a thrust, not a climb rate
         return thrust_from_climb_rate(climb_m_s, self.speed_up_cm_s, self.speed_dn_cm_s)
 
 

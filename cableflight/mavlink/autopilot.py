@@ -1,8 +1,9 @@
 """The autopilot as the rest of cableflight sees it: one link, its telemetry, commands and target stream.
 
 `Autopilot.run()` runs the link, the target sender and the set-up that follows each (re)connection:
-request the telemetry streams, read WPNAV_SPEED_UP/DN and GUID_OPTIONS for the thrust mapping, and sync
-the clocks. The rest of the daemon reads `telemetry`, calls `commander`, and `stream` / `stop_streaming`.
+request the telemetry streams, read WPNAV_SPEED_UP/DN for the thrust field's climb-rate scale (and
+GUID_OPTIONS, for the log), and sync the clocks. The rest of the daemon reads `telemetry`, calls
+`commander`, and `stream` / `stop_streaming`.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from cableflight.config import MavlinkConfig
 from cableflight.errors import ConfigError
 from cableflight.logs import get_logger
-from cableflight.mavlink.ardupilot import GUID_OPTIONS_THRUST_AS_THRUST
 from cableflight.mavlink.attitude_target import AttitudeTarget, AttitudeTargetSender, ThrustMapping
 from cableflight.mavlink.commands import ClockOffset, Commander, CommandError
 from cableflight.mavlink.link import MavLink
@@ -35,11 +35,11 @@ class Autopilot:
     """Link + telemetry + commands + attitude targets for one ArduCopter."""
 
     def __init__(self, url: str, target_system: int = 1, max_rate_hz: float = 100.0, signing_key: bytes | None = None,
-                 thrust_as_thrust: bool = False, request_cable_truth: bool = False) -> None:
+                 request_cable_truth: bool = False) -> None:
         self.link = MavLink(url, target_system, signing_key=signing_key)
         self.telemetry = Telemetry()
         self.commander = Commander(self.link, self.telemetry)
-        self.sender = AttitudeTargetSender(self.link, ThrustMapping(thrust_as_thrust=thrust_as_thrust), max_rate_hz)
+        self.sender = AttitudeTargetSender(self.link, ThrustMapping(), max_rate_hz)
         self.request_cable_truth = request_cable_truth
         self.clock: ClockOffset | None = None
         self.configured = asyncio.Event()
@@ -85,9 +85,8 @@ class Autopilot:
                 await self.commander.set_message_interval(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, CABLE_TRUTH_HZ)
         up = await self.commander.get_param("WPNAV_SPEED_UP")
         dn = await self.commander.get_param("WPNAV_SPEED_DN")
-        options = int(await self.commander.get_param("GUID_OPTIONS"))
-        thrust_as_thrust = self.sender.mapping.thrust_as_thrust or bool(options & GUID_OPTIONS_THRUST_AS_THRUST)
-        self.sender.mapping = ThrustMapping(up, dn, thrust_as_thrust)
+        options = int(await self.commander.get_param("GUID_OPTIONS"))  # bit 3 set: preflight refuses the vehicle
+        self.sender.mapping = ThrustMapping(up, dn)
         with contextlib.suppress(CommandError):
             self.clock = await self.commander.timesync()
         log.info("autopilot_configured", wpnav_speed_up_cm_s=up, wpnav_speed_dn_cm_s=dn, guid_options=options,
@@ -97,7 +96,7 @@ class Autopilot:
     @classmethod
     def from_config(cls, config: MavlinkConfig, request_cable_truth: bool = False) -> Autopilot:
         return cls(config.connect, config.target_system, config.max_rate_hz, _signing_key(config.signing_key_file),
-                   config.thrust_as_thrust, request_cable_truth)
+                   request_cable_truth)
 
     def stream(self, target: AttitudeTarget) -> None:
         """Send an attitude target now (rate-limited); the caller decides whether it may."""

@@ -31,7 +31,6 @@ class PreflightSnapshot:
     battery_pct: int  # -1: unknown
     references_m: FloatArray  # the mission's points, ENU from the autopilot's home; (0, 3): no mission
     references_in_fence: bool  # against the mission file's own fence (True without one)
-    thrust_as_thrust: bool  # the daemon's reading of the thrust field
     max_guid_timeout_s: float = 3.0
     estimator_ready_s: float = 1.0
     return_below_pct: int = 25
@@ -76,10 +75,11 @@ def _params(s: PreflightSnapshot, report: PreflightReport) -> None:
     if not 0 < p["GUID_TIMEOUT"] <= s.max_guid_timeout_s:
         report.problems.append(f"GUID_TIMEOUT is {p['GUID_TIMEOUT']:g} s (want 0 < it <= {s.max_guid_timeout_s:g} s:"
                                " the vehicle levels that soon after the daemon stops)")
-    vehicle_thrust = bool(int(p["GUID_OPTIONS"]) & GUID_OPTIONS_THRUST_AS_THRUST)
-    if vehicle_thrust != s.thrust_as_thrust:
-        report.problems.append(f"GUID_OPTIONS thrust bit is {int(vehicle_thrust)} but the daemon reads the thrust "
-                               f"field as {'thrust' if s.thrust_as_thrust else 'a climb rate'}")
+    options = int(p["GUID_OPTIONS"])
+    if options & GUID_OPTIONS_THRUST_AS_THRUST:
+        # The vehicle would read the climb rate the NMPC commands as raw thrust (a climb of 0.4 m/s as 40 %).
+        report.problems.append(f"GUID_OPTIONS is {options}: bit 3 reads the thrust field as thrust, but the daemon "
+                               f"commands a climb rate; set GUID_OPTIONS = {options & ~GUID_OPTIONS_THRUST_AS_THRUST}")
     if p["FS_THR_ENABLE"] == 0:
         report.warnings.append("FS_THR_ENABLE is 0: no radio failsafe")
     if p["FENCE_ENABLE"] == 0:

@@ -98,8 +98,11 @@ def simulated_copter(config: Config, home: tuple[float, float, float], seed: int
 
 
 @contextlib.asynccontextmanager
-async def flight(tmp: Path, config: Config, mission: Mission, auto_start: bool = True) -> AsyncIterator[Flight]:
+async def flight(tmp: Path, config: Config, mission: Mission, auto_start: bool = True,
+                 vehicle_params: dict[str, float] | None = None) -> AsyncIterator[Flight]:
     vehicle = simulated_copter(config, mission.home, seed=3)
+    for name, value in (vehicle_params or {}).items():  # set up so before the daemon can read them
+        vehicle.params[name][0] = float(value)
     server = SitlServer(vehicle, port=0)
     async with asyncio.TaskGroup() as tg:
         server_task = tg.create_task(server.run())
@@ -118,10 +121,11 @@ async def flight(tmp: Path, config: Config, mission: Mission, auto_start: bool =
 
 
 def fly(tmp: Path, body: Callable[[Flight], Coroutine[Any, Any, None]], config: Config | None = None,
-        mission: Mission | None = None, auto_start: bool = True) -> None:
+        mission: Mission | None = None, auto_start: bool = True,
+        vehicle_params: dict[str, float] | None = None) -> None:
     async def run() -> None:
         async with asyncio.timeout(FLIGHT_TIMEOUT_S), flight(tmp, config or flight_config(), mission or leg_mission(),
-                                                             auto_start) as f:
+                                                             auto_start, vehicle_params) as f:
             await body(f)
 
     asyncio.run(run())
