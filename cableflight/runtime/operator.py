@@ -2,7 +2,8 @@
 
 `cableflight ctl start|stop|resume|status` is the client. Only the operator starts, resumes or stops a
 flight, so this is the only way those events enter the mission (besides `--auto-start` in a dry run).
-The socket is created owner and group only (0660): who may command the vehicle is a file permission.
+The socket is created owner and group only (0660, from its bind on): who may command the vehicle is a
+file permission.
 """
 
 from __future__ import annotations
@@ -11,17 +12,37 @@ import asyncio
 import contextlib
 import json
 import os
+import socket
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
 from cableflight.errors import CableflightError
 
-__all__ = ["COMMANDS", "OperatorServer", "send_command"]
+__all__ = ["COMMANDS", "OperatorServer", "bind_unix_socket", "send_command"]
 
 COMMANDS = ("start", "stop", "resume", "status")
 MAX_LINE = 256
 Handler = Callable[[str], Awaitable[dict[str, Any]]]
+
+
+SOCKET_UMASK = 0o117  # the socket is born rw for owner and group, nothing for others
+
+
+def bind_unix_socket(path: Path) -> socket.socket:
+    """A Unix socket bound at path with mode 0660 from the start: a chmod after bind left a moment in which
+    anyone could connect (and send `start`). The umask is the process's, so it is changed only around the
+    bind itself, which does not yield."""
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    previous = os.umask(SOCKET_UMASK)
+    try:
+        sock.bind(str(path))
+    except OSError:
+        sock.close()
+        raise
+    finally:
+        os.umask(previous)
+    return sock
 
 
 class OperatorServer:
@@ -33,8 +54,7 @@ class OperatorServer:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with contextlib.suppress(FileNotFoundError):
             self.path.unlink()  # a socket left by a killed daemon
-        server = await asyncio.start_unix_server(self._serve, path=str(self.path), limit=MAX_LINE)
-        os.chmod(self.path, 0o660)
+        server = await asyncio.start_unix_server(self._serve, sock=bind_unix_socket(self.path), limit=MAX_LINE)
         self.ready.set()
         try:
             async with server:
