@@ -44,7 +44,7 @@ from cableflight.mission.failsafe import Health, Tier, Verdict, evaluate, limits
 from cableflight.mission.geodesy import enu_from_geodetic
 from cableflight.mission.legs import lead_point
 from cableflight.mission.plan import Mission
-from cableflight.mission.preflight import PreflightSnapshot, check
+from cableflight.mission.preflight import REQUIRED_PARAMS, PreflightSnapshot, check
 from cableflight.mission.states import (
     Action,
     Airborne,
@@ -91,7 +91,7 @@ WORKER_STALL_S = 2.0  # the worker's heartbeat older than this: hung, restart it
 LAUNCH_TIMEOUT_S = 60.0
 CABLE_IN_AIR_TIMEOUT_S = 10.0
 HEARTBEAT_CATCH_UP_S = 3.0  # ArduPilot's heartbeat is 1 Hz
-AUDITED_PARAMS = ("GUID_TIMEOUT", "GUID_OPTIONS", "FS_THR_ENABLE", "FENCE_ENABLE", "FENCE_ALT_MAX", "FENCE_RADIUS")
+AUDITED_PARAMS = (*REQUIRED_PARAMS, "FENCE_ALT_MAX", "FENCE_RADIUS")
 _MODES = {Action.MODE_BRAKE: "BRAKE", Action.MODE_RTL: "RTL", Action.MODE_LAND: "LAND", Action.MODE_GUIDED: "GUIDED"}
 
 
@@ -625,7 +625,7 @@ class Daemon:
                 self.params[name] = await self.ap.commander.get_param(name)
 
     def _preflight_snapshot(self) -> PreflightSnapshot:
-        tm, d = self.ap.telemetry, self.config.daemon
+        tm, d, heartbeat = self.ap.telemetry, self.config.daemon, self.ap.link.autopilot_heartbeat
         refs = self._references()
         in_fence = True
         if self.mission is not None and refs is not None:
@@ -638,7 +638,8 @@ class Daemon:
             estimator_running_for_s=max(running_for, 0.0), ekf_position_ok=tm.ekf_position_ok,
             battery_pct=tm.battery_remaining_pct,
             references_m=(refs - self._mission_offset()) if refs is not None else np.zeros((0, 3)),
-            references_in_fence=in_fence,
+            references_in_fence=in_fence, max_tilt_rad=self.config.nmpc.max_tilt_rad,
+            vehicle_type=None if heartbeat is None else int(heartbeat.type),
             max_guid_timeout_s=d.max_guid_timeout_s, estimator_ready_s=d.estimator_ready_s,
             return_below_pct=self.limits.return_below_pct)
 

@@ -47,10 +47,12 @@ GUID_OPTIONS_THRUST_AS_THRUST = 1 << 3
 
 
 def thrust_from_climb_rate(climb_m_s: float, speed_up_cm_s: float, speed_dn_cm_s: float) -> float:
-    """The thrust field for a climb rate in GUIDED (clamped to what the vehicle will fly): in [0, 1]."""
+    """The thrust field for a climb rate in GUIDED (clamped to what the vehicle will fly): in [0, 1]. A speed
+    of 0 (or less) in the climb's direction leaves the vehicle none: 0.5, hold the height (preflight refuses
+    such a vehicle; this only keeps a parameter changed in flight from raising in the target path)."""
     if climb_m_s >= 0.0:
-        return 0.5 + 0.5 * min(climb_m_s * 100.0 / speed_up_cm_s, 1.0)
-    return 0.5 - 0.5 * min(-climb_m_s * 100.0 / speed_dn_cm_s, 1.0)
+        return 0.5 + 0.5 * min(climb_m_s * 100.0 / speed_up_cm_s, 1.0) if speed_up_cm_s > 0 else 0.5
+    return 0.5 - 0.5 * min(-climb_m_s * 100.0 / speed_dn_cm_s, 1.0) if speed_dn_cm_s > 0 else 0.5
 
 
 def climb_rate_from_thrust(thrust: float, speed_up_cm_s: float, speed_dn_cm_s: float) -> float:

@@ -1,8 +1,10 @@
 """Preflight: may this flight start? Pure: a snapshot of what the daemon knows in, the problems out.
 
 Audited: the autopilot's parameters that decide what happens when the daemon stops talking (GUID_TIMEOUT
-levels the vehicle; GUID_OPTIONS must agree with how the thrust field is read; a throttle failsafe and a
-fence should be on), the camera streaming, the estimator running for a while (on the ground
+levels the vehicle; a throttle failsafe and a fence should be on) and those its commands depend on
+(GUID_OPTIONS bit 3 would read the climb rate as thrust; WPNAV_SPEED_UP/DN scale the climb rate and at 0
+leave none; an ANGLE_MAX under the NMPC's tilt box clips the attitudes it plans with; a vehicle that is
+not a multirotor flies none of the NMPC's model), the camera streaming, the estimator running for a while (on the ground
 the load lies there: the launch waits for a valid estimate in the air), the vehicle's position
 estimate and battery, and the mission inside the fence. Only problems block; warnings are logged.
 """
@@ -14,12 +16,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from cableflight.mavlink.ardupilot import GUID_OPTIONS_THRUST_AS_THRUST
 
 __all__ = ["PreflightReport", "PreflightSnapshot", "check"]
 
 FloatArray = npt.NDArray[np.float64]
+REQUIRED_PARAMS = ("GUID_TIMEOUT", "GUID_OPTIONS", "FS_THR_ENABLE", "FENCE_ENABLE", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
+                   "ANGLE_MAX")
+# MAV_TYPEs ArduCopter reports for multirotor frames (a traditional helicopter is MAV_TYPE_HELICOPTER, 4).
+MULTIROTOR_TYPES = frozenset({mav.MAV_TYPE_QUADROTOR, mav.MAV_TYPE_COAXIAL, mav.MAV_TYPE_HEXAROTOR,
+                              mav.MAV_TYPE_OCTOROTOR, mav.MAV_TYPE_TRICOPTER, mav.MAV_TYPE_DODECAROTOR,
+                              mav.MAV_TYPE_DECAROTOR})
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +43,8 @@ class PreflightSnapshot:
     max_guid_timeout_s: float = 3.0
     estimator_ready_s: float = 1.0
     return_below_pct: int = 25
+    max_tilt_rad: float = 0.35  # the NMPC's roll and pitch box ([nmpc] max_tilt_rad)
+    vehicle_type: int | None = None  # MAV_TYPE of the autopilot's heartbeat (None: none seen yet)
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,6 +63,9 @@ class PreflightReport:
 
 def check(s: PreflightSnapshot) -> PreflightReport:
     report = PreflightReport()
+    if s.vehicle_type is not None and s.vehicle_type not in MULTIROTOR_TYPES:
+        report.problems.append(f"the vehicle is MAV_TYPE {s.vehicle_type}, not a multirotor: the NMPC's model "
+                               f"(Eq. 5) is a multirotor's attitude and thrust")
     _params(s, report)
     if not s.camera_event_age_s < 0.5:
         report.problems.append("camera not streaming" if math.isinf(s.camera_event_age_s)
@@ -68,7 +82,7 @@ def check(s: PreflightSnapshot) -> PreflightReport:
 
 def _params(s: PreflightSnapshot, report: PreflightReport) -> None:
     p = s.params
-    missing = [name for name in ("GUID_TIMEOUT", "GUID_OPTIONS", "FS_THR_ENABLE", "FENCE_ENABLE") if name not in p]
+    missing = [name for name in REQUIRED_PARAMS if name not in p]
     if missing:
         report.problems.append(f"parameters not read: {', '.join(missing)}")
         return
@@ -80,6 +94,15 @@ def _params(s: PreflightSnapshot, report: PreflightReport) -> None:
         # The vehicle would read the climb rate the NMPC commands as raw thrust (a climb of 0.4 m/s as 40 %).
         report.problems.append(f"GUID_OPTIONS is {options}: bit 3 reads the thrust field as thrust, but the daemon "
                                f"commands a climb rate; set GUID_OPTIONS = {options & ~GUID_OPTIONS_THRUST_AS_THRUST}")
+    for name in ("WPNAV_SPEED_UP", "WPNAV_SPEED_DN"):
+        if not p[name] > 0:
+            report.problems.append(f"{name} is {p[name]:g} cm/s: GUIDED scales the commanded climb rate by it, so "
+                                   f"the daemon could not climb or descend (set it > 0, default 250 / 150)")
+    angle_max_deg, tilt_deg = p["ANGLE_MAX"] / 100.0, math.degrees(s.max_tilt_rad)
+    if angle_max_deg < tilt_deg:
+        report.problems.append(f"ANGLE_MAX is {angle_max_deg:g} deg, under the NMPC's tilt box of {tilt_deg:.1f} deg "
+                               f"([nmpc] max_tilt_rad): ArduCopter would clip the attitudes it plans with; set "
+                               f"ANGLE_MAX >= {math.ceil(tilt_deg * 100):d} or lower max_tilt_rad")
     if p["FS_THR_ENABLE"] == 0:
         report.warnings.append("FS_THR_ENABLE is 0: no radio failsafe")
     if p["FENCE_ENABLE"] == 0:

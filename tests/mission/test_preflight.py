@@ -7,10 +7,13 @@ import math
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from cableflight.mavlink.ardupilot import thrust_from_climb_rate
 from cableflight.mission.preflight import PreflightSnapshot, check
 
-GOOD_PARAMS = {"GUID_TIMEOUT": 3.0, "GUID_OPTIONS": 0.0, "FS_THR_ENABLE": 1.0, "FENCE_ENABLE": 1.0}
+GOOD_PARAMS = {"GUID_TIMEOUT": 3.0, "GUID_OPTIONS": 0.0, "FS_THR_ENABLE": 1.0, "FENCE_ENABLE": 1.0,
+               "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0, "ANGLE_MAX": 3000.0}
 
 
 def _ready(**changes: object) -> PreflightSnapshot:
@@ -41,3 +44,35 @@ def test_guid_options_without_bit_3_pass(options: int) -> None:
 def test_each_missing_readiness_is_its_own_problem() -> None:
     report = check(_ready(camera_event_age_s=math.inf, ekf_position_ok=False, battery_pct=10))
     assert report.problems == ["camera not streaming", "no position estimate (EKF)", "battery at 10 %"]
+
+
+@pytest.mark.parametrize("name", ["WPNAV_SPEED_UP", "WPNAV_SPEED_DN"])
+def test_a_zero_climb_speed_is_refused_and_never_divides_by_zero(name: str) -> None:
+    report = check(_ready(params=GOOD_PARAMS | {name: 0.0}))
+    assert not report.passed and report.problems[0].startswith(f"{name} is 0 cm/s")
+    assert thrust_from_climb_rate(1.0, 0.0, 0.0) == 0.5 == thrust_from_climb_rate(-1.0, 0.0, 0.0)  # hold height
+
+
+def test_an_angle_max_under_the_nmpc_tilt_box_is_refused_with_the_value_to_set() -> None:
+    tilt = math.radians(25.0)
+    assert check(_ready(params=GOOD_PARAMS | {"ANGLE_MAX": 2500.0}, max_tilt_rad=tilt)).passed
+    report = check(_ready(params=GOOD_PARAMS | {"ANGLE_MAX": 2000.0}, max_tilt_rad=tilt))
+    assert report.problems == ["ANGLE_MAX is 20 deg, under the NMPC's tilt box of 25.0 deg ([nmpc] max_tilt_rad): "
+                               "ArduCopter would clip the attitudes it plans with; set ANGLE_MAX >= 2500 or lower "
+                               "max_tilt_rad"]
+
+
+def test_a_parameter_the_vehicle_did_not_give_is_named() -> None:
+    params = {k: v for k, v in GOOD_PARAMS.items() if k != "ANGLE_MAX"}
+    assert check(_ready(params=params)).problems == ["parameters not read: ANGLE_MAX"]
+
+
+@pytest.mark.parametrize(("vehicle_type", "flies"), [(mav.MAV_TYPE_QUADROTOR, True), (mav.MAV_TYPE_OCTOROTOR, True),
+                                                     (mav.MAV_TYPE_HELICOPTER, False), (mav.MAV_TYPE_FIXED_WING, False),
+                                                     (mav.MAV_TYPE_GROUND_ROVER, False), (None, True)])
+def test_only_a_multirotor_is_flown(vehicle_type: int | None, flies: bool) -> None:
+    report = check(_ready(vehicle_type=vehicle_type))
+    assert report.passed is flies
+    if not flies:
+        assert report.problems == [f"the vehicle is MAV_TYPE {vehicle_type}, not a multirotor: the NMPC's model "
+                                   f"(Eq. 5) is a multirotor's attitude and thrust"]

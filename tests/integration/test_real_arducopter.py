@@ -1,0 +1,90 @@
+"""Against a real ArduCopter SITL (../shared/sitl, V4.7.0-dev): the parameters preflight audits are there,
+and a vehicle set up to read the thrust field as thrust is refused."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from cableflight.app import AUDITED_PARAMS
+from cableflight.mavlink.autopilot import Autopilot
+from cableflight.mission.preflight import PreflightSnapshot, check
+
+SITL_DIR = Path(__file__).resolve().parents[3] / "shared" / "sitl"
+SITL = SITL_DIR / "arducopter"
+pytestmark = pytest.mark.skipif(not SITL.is_file(), reason=f"no ArduCopter SITL binary at {SITL}")
+
+
+def _free_instance() -> int:
+    """A SITL instance number (-I N: TCP ports 5760 + 10 N and up) whose ports nobody holds."""
+    for instance in range(7, 60):
+        with contextlib.ExitStack() as stack:
+            try:
+                for offset in (0, 2, 3):
+                    s = stack.enter_context(socket.socket())
+                    s.bind(("127.0.0.1", 5760 + 10 * instance + offset))
+            except OSError:
+                continue
+            return instance
+    raise RuntimeError("no free SITL instance ports")
+
+
+@contextlib.contextmanager
+def _arducopter(run_dir: Path) -> Iterator[int]:
+    instance = _free_instance()
+    command = [str(SITL), "--model", "quad", "--speedup", "5", "--defaults", str(SITL_DIR / "copter.parm"),
+               f"-I{instance}", "--home", "37.4133,-121.9960,10,0", "-w"]
+    proc = subprocess.Popen(command, cwd=run_dir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        yield 5760 + 10 * instance
+    finally:
+        proc.terminate()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(10)
+        if proc.poll() is None:
+            proc.kill()
+
+
+def _snapshot(params: dict[str, float], vehicle_type: int) -> PreflightSnapshot:
+    """Everything but the vehicle's parameters and type as a ready flight has it."""
+    return PreflightSnapshot(params=params, camera_event_age_s=0.01, estimator_running_for_s=5.0, ekf_position_ok=True,
+                             battery_pct=100, references_m=np.zeros((0, 3)), references_in_fence=True,
+                             vehicle_type=vehicle_type)
+
+
+def test_real_arducopter_gives_every_audited_parameter_and_is_refused_in_thrust_mode(tmp_path: Path) -> None:
+    async def body(port: int) -> tuple[PreflightSnapshot, PreflightSnapshot]:
+        ap = Autopilot(f"tcp:127.0.0.1:{port}")
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(ap.run())
+            try:
+                async with asyncio.timeout(90):
+                    await ap.configured.wait()
+                    params = {name: await ap.commander.get_param(name) for name in AUDITED_PARAMS}
+                    heartbeat = ap.link.autopilot_heartbeat
+                    assert heartbeat is not None
+                    before = _snapshot(params, int(heartbeat.type))
+                    await ap.commander.set_param("GUID_OPTIONS", 8, mav.MAV_PARAM_TYPE_INT32)
+                    after = _snapshot(params | {"GUID_OPTIONS": await ap.commander.get_param("GUID_OPTIONS")},
+                                      int(heartbeat.type))
+            finally:
+                task.cancel()
+        return before, after
+
+    with _arducopter(tmp_path) as port:
+        before, after = asyncio.run(body(port))
+    assert before.vehicle_type == mav.MAV_TYPE_QUADROTOR
+    assert before.params["ANGLE_MAX"] == 3000 and before.params["WPNAV_SPEED_UP"] > 0  # as copter.parm leaves them
+    report = check(before)
+    assert report.passed, report.reason
+    refused = check(after)
+    assert refused.problems == ["GUID_OPTIONS is 8: bit 3 reads the thrust field as thrust, but the daemon commands "
+                                "a climb rate; set GUID_OPTIONS = 0"]
