@@ -39,7 +39,7 @@ from cableflight.report import write_report
 from cableflight.sim.recording import config_toml
 from cableflight.sim.scenes import make_scene
 
-__all__ = ["DryRun", "dry_run_config", "square_mission"]
+__all__ = ["DryRun", "dry_run_config", "square_mission", "stop_process"]
 
 log = get_logger("cableflight.sim")
 DEFAULT_HOME = (37.9755, 23.783, 150.0)  # NTUA's Zografou campus, where the paper flew
@@ -94,6 +94,16 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def stop_process(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> None:
+    """SIGTERM, then SIGKILL if it has not gone within timeout_s (a simulator must not outlive its run)."""
+    proc.terminate()
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout_s)
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(timeout_s)
+
+
 def start_sitl(port: int, home: tuple[float, float, float], config_file: Path, log_path: Path,
                extra_args: tuple[str, ...] = ()) -> subprocess.Popen[bytes]:
     """`cableflight sitl` as its own process, returned once it listens on the port (its output to log_path)."""
@@ -132,11 +142,7 @@ class DryRun:
         try:
             daemon = asyncio.run(self._fly())
         finally:
-            sitl.terminate()
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                sitl.wait(5.0)
-            if sitl.poll() is None:
-                sitl.kill()
+            stop_process(sitl)
         # This flight's files only: a directory used before holds earlier flights' logs too, and a report
         # over all of them added their waypoints and mixed their errors into this one's.
         summary = write_report(daemon.flightlog.files, self.out / "report")

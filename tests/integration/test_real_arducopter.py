@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from cableflight.app import AUDITED_PARAMS
 from cableflight.mavlink.autopilot import Autopilot
 from cableflight.mission.preflight import PreflightSnapshot, check
+from cableflight.sim.dry_run import stop_process
 
 SITL_DIR = Path(__file__).resolve().parents[3] / "shared" / "sitl"
 SITL = SITL_DIR / "arducopter"
@@ -46,11 +47,7 @@ def _arducopter(run_dir: Path) -> Iterator[int]:
     try:
         yield 5760 + 10 * instance
     finally:
-        proc.terminate()
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(10)
-        if proc.poll() is None:
-            proc.kill()
+        stop_process(proc, 10.0)
 
 
 def _snapshot(params: dict[str, float], vehicle_type: int) -> PreflightSnapshot:
