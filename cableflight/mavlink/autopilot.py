@@ -1,9 +1,9 @@
 """The autopilot as the rest of cableflight sees it: one link, its telemetry, commands and target stream.
 
 `Autopilot.run()` runs the link, the target sender and the set-up that follows each (re)connection:
-request the telemetry streams, read WPNAV_SPEED_UP/DN for the thrust field's climb-rate scale (and
-GUID_OPTIONS, for the log), and sync the clocks. The rest of the daemon reads `telemetry`, calls
-`commander`, and `stream` / `stop_streaming`.
+request the telemetry streams, read WPNAV_SPEED_UP/DN for the thrust field's climb-rate scale, and sync
+the clocks (GUID_OPTIONS, which decides how the thrust field is read, is preflight's to audit). The rest
+of the daemon reads `telemetry`, calls `commander`, and `stream` / `stop_streaming`.
 """
 
 from __future__ import annotations
@@ -85,11 +85,10 @@ class Autopilot:
                 await self.commander.set_message_interval(mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, CABLE_TRUTH_HZ)
         up = await self.commander.get_param("WPNAV_SPEED_UP")
         dn = await self.commander.get_param("WPNAV_SPEED_DN")
-        options = int(await self.commander.get_param("GUID_OPTIONS"))  # bit 3 set: preflight refuses the vehicle
         self.sender.mapping = ThrustMapping(up, dn)
         with contextlib.suppress(CommandError):
             self.clock = await self.commander.timesync()
-        log.info("autopilot_configured", wpnav_speed_up_cm_s=up, wpnav_speed_dn_cm_s=dn, guid_options=options,
+        log.info("autopilot_configured", wpnav_speed_up_cm_s=up, wpnav_speed_dn_cm_s=dn,
                  clock_offset_ms=None if self.clock is None else self.clock.offset_ns / 1e6)
         self.configured.set()
 
