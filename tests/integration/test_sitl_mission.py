@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from cableflight.sim.dry_run import free_port
+from cableflight.sim.dry_run import free_port, stop_process
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -33,8 +33,7 @@ def test_a_whole_mission_at_speedup_10_in_under_a_minute(tmp_path: Path) -> None
                                 capture_output=True, text=True, timeout=120, cwd=ROOT, check=False)
         wall = time.monotonic() - started
     finally:
-        sitl.terminate()
-        sitl.wait(10)
+        stop_process(sitl, 10.0)
     assert flight.returncode == 0, flight.stderr[-2000:]
     summary = json.loads(flight.stdout.strip().splitlines()[-1])
     assert summary["completed"] and wall < 60.0

@@ -48,7 +48,14 @@ from cableflight.control.ocp import spec_from_config  # noqa: E402
 from cableflight.flightlog import read_flight_log  # noqa: E402
 from cableflight.mission.states import Action, FlightState  # noqa: E402
 from cableflight.runtime.sources import ReplayFeed  # noqa: E402
-from cableflight.sim.dry_run import DEFAULT_HOME, dry_run_config, free_port, leg_mission, start_sitl  # noqa: E402
+from cableflight.sim.dry_run import (  # noqa: E402
+    DEFAULT_HOME,
+    dry_run_config,
+    free_port,
+    leg_mission,
+    start_sitl,
+    stop_process,
+)
 from cableflight.sim.recording import config_toml  # noqa: E402
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -100,9 +107,7 @@ def _vehicle(config_file: Path, port: int) -> Iterator[subprocess.Popen[bytes]]:
     try:
         yield proc
     finally:
-        proc.terminate()
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(5)
+        stop_process(proc)
 
 
 def standalone_step_ms(config: Config, steps: int = 300, period_s: float = 0.01) -> np.ndarray:
