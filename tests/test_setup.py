@@ -26,7 +26,8 @@ def _versions_tool() -> ModuleType:
 def _name(requirement: str) -> str:
     match = re.match(r"[A-Za-z0-9_.\-]+", requirement)
     assert match is not None, requirement
-    return re.sub(r"[-_.]+", "-", match.group()).lower()
+    name: str = _versions_tool().normalised_name(match.group())
+    return name
 
 
 def test_ci_runs_exactly_the_readme_test_command() -> None:

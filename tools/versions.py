@@ -27,7 +27,8 @@ def _installed(name: str) -> str | None:
         return None
 
 
-def _normalised(name: str) -> str:
+def normalised_name(name: str) -> str:
+    """A distribution's name as pip compares them (PEP 503: case and runs of -_. folded)."""
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
@@ -36,7 +37,7 @@ def lock_differences(lock_text: str) -> tuple[int, list[str]]:
     pins = [m.groups() for line in lock_text.splitlines() if (m := _PIN.match(line.strip()))]
     differences = []
     for name, locked in pins:
-        installed = _installed(_normalised(name))
+        installed = _installed(normalised_name(name))
         if installed != locked:
             differences.append(f"{name} {locked} -> {installed or 'missing'}")
     return len(pins), differences
