@@ -54,6 +54,14 @@ def _seed(text: str) -> int:
     return value
 
 
+def _ground(text: str) -> str:
+    from cableflight.sim.grounds import GROUNDS  # only simulate-events needs the simulator
+
+    if text not in GROUNDS:
+        raise argparse.ArgumentTypeError(f"{text!r} is not one of {', '.join(GROUNDS)}")
+    return text
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="cableflight", description=__doc__)
     parser.add_argument("--version", action="version", version=f"cableflight {__version__}")
@@ -66,6 +74,10 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=_seed, default=1, metavar="K")
     sim.add_argument("--out", type=Path, required=True, metavar="DIR")
     sim.add_argument("--format", choices=["npz", "h5", "txt"], default="npz", help="events file format")
+    sim.add_argument("--ground", type=_ground, metavar="KIND",
+                     help="outdoor: the ground under the camera: blobs (default), plain, fine or lines")
+    sim.add_argument("--height", type=_positive_float, metavar="M", help="outdoor: flight height (8 m)")
+    sim.add_argument("--no-cable", action="store_true", help="outdoor: the same flight, nothing hanging in view")
 
     est = sub.add_parser("estimate", help="estimate the cable state from an event file")
     est.add_argument("events", type=Path, metavar="EVENTS")

@@ -61,9 +61,14 @@ _SUFFIX = {"npz": ".npz", "h5": ".h5", "txt": ".txt"}
 def simulate_events(args: argparse.Namespace) -> int:
     """cableflight simulate-events."""
     from cableflight.sim.recording import write_recording
-    from cableflight.sim.scenes import make_scene, simulate
+    from cableflight.sim.scenes import OutdoorVariant, make_scene, simulate
 
-    spec = make_scene(args.scene, args.seed)
+    variant = None
+    if args.ground is not None or args.height is not None or args.no_cable:
+        if args.scene != "outdoor":
+            raise CableflightError("simulate-events: --ground, --height and --no-cable apply to --scene outdoor only")
+        variant = OutdoorVariant(args.ground or "blobs", args.height or 8.0, not args.no_cable)
+    spec = make_scene(args.scene, args.seed, variant)
     with _progress(total=100, unit="%", desc=f"simulating {args.scene}") as bar:
         last = [0]
 

@@ -67,6 +67,7 @@ def test_estimate_without_attitude_or_truth(recording: Path) -> None:
     [
         (["simulate-events", "--duration", "-1", "--out", "x"], "argument --duration: must be > 0"),
         (["simulate-events", "--scene", "moon", "--out", "x"], "invalid choice: 'moon'"),
+        (["simulate-events", "--ground", "moss", "--out", "x"], "argument --ground: 'moss' is not one of"),
         (["nosuch"], "invalid choice"),
         (["estimate", "e.npz", "--out", "o.csv"], "the following arguments are required: --config"),
     ],
@@ -117,6 +118,9 @@ def test_unwritable_output_is_one_line(recording: Path, tmp_path: Path, capsys: 
     assert main(["simulate-events", "--duration", "0.05", "--out", str(blocker / "sub")]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("cableflight: error: ") and "Traceback" not in err and "\n" not in err
+    assert main(["simulate-events", "--scene", "indoor", "--ground", "fine", "--out", str(tmp_path / "s")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == "cableflight: error: simulate-events: --ground, --height and --no-cable apply to --scene outdoor only"
 
 
 def test_study_feedback_prints_writes_json_and_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

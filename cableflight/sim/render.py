@@ -118,9 +118,11 @@ class SceneRenderer:
         return img.reshape(self.camera.height, self.camera.width)
 
     def render(self, pose: CameraPose, pivot_W: FloatArray, n_W: FloatArray, length_m: float,
-               diameter_m: float, load_radius_m: float) -> FloatArray:
-        """Log intensity of the whole frame with the load and cable, shape (H, W)."""
+               diameter_m: float, load_radius_m: float, with_cable: bool = True) -> FloatArray:
+        """Log intensity of the whole frame with the load and cable (or the ground alone), shape (H, W)."""
         img = self.ground_image(pose)
+        if not with_cable:
+            return np.log(img + _LOG_EPS)
         if load_radius_m > 0:
             centre_C = pose.to_camera(pivot_W + (length_m + load_radius_m) * n_W)
             self._draw_disc(img, centre_C, load_radius_m, self.load_reflectance)

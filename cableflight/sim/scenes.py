@@ -20,11 +20,12 @@ from cableflight.estimation.camera import CameraModel
 from cableflight.events.types import EVENT_DTYPE, EventArray
 from cableflight.frames import cable_angles, cable_rates, cable_vector, rotation_zyx
 from cableflight.sim.dvs import DvsParameters, DvsSensor
+from cableflight.sim.grounds import GroundKind, make_ground
 from cableflight.sim.motion import HoverAt, VehicleMotion, WanderingFlight
 from cableflight.sim.pendulum import PendulumState, step_pendulum
 from cableflight.sim.render import CameraPose, GroundTexture, SceneRenderer
 
-__all__ = ["SCENES", "SceneSpec", "SimulatedScene", "make_scene", "simulate"]
+__all__ = ["SCENES", "OutdoorVariant", "SceneSpec", "SimulatedScene", "make_scene", "simulate"]
 
 FloatArray = npt.NDArray[np.float64]
 SceneName = Literal["indoor", "outdoor"]
@@ -47,6 +48,7 @@ class SceneSpec:
     damping_per_s: float = 0.05
     render_step_us: int = 1000
     substeps: int = 4
+    cable_visible: bool = True  # False: the same flight with nothing hanging in view (no-cable scenes)
 
 
 @dataclass(slots=True)
@@ -95,7 +97,16 @@ def _indoor(rng: np.random.Generator) -> SceneSpec:
     )
 
 
-def _outdoor(rng: np.random.Generator) -> SceneSpec:
+@dataclass(frozen=True, slots=True)
+class OutdoorVariant:
+    """What an outdoor scene may change: the ground under it, the flight's height, the cable in view."""
+
+    ground: GroundKind = "blobs"
+    height_m: float = 8.0
+    cable_visible: bool = True
+
+
+def _outdoor(rng: np.random.Generator, variant: OutdoorVariant = OutdoorVariant()) -> SceneSpec:
     config = Config(
         camera=CameraConfig(),
         mount=MountConfig(),
@@ -105,8 +116,8 @@ def _outdoor(rng: np.random.Generator) -> SceneSpec:
     return SceneSpec(
         name="outdoor",
         config=config,
-        motion=WanderingFlight.random(rng, height_m=8.0, speed_m_s=1.2),
-        ground=GroundTexture(rng, 2048, 0.006, beta=2.2, mean=0.3, log_contrast=3.2),
+        motion=WanderingFlight.random(rng, height_m=variant.height_m, speed_m_s=1.2),
+        ground=make_ground(variant.ground, rng, variant.height_m, config.camera.fx),
         ground_z_m=0.0,
         initial=_initial_state(rng, 8.0),
         # A sensitive threshold and the FPGA's background-activity filter on (little noise left).
@@ -116,15 +127,21 @@ def _outdoor(rng: np.random.Generator) -> SceneSpec:
         load_radius_m=0.08,
         # Air drag on a 0.5 kg bag at these speeds; without it the wandering flight pumps swings of 30+ deg.
         damping_per_s=0.2,
+        cable_visible=variant.cable_visible,
     )
 
 
 SCENES: dict[str, Callable[[np.random.Generator], SceneSpec]] = {"indoor": _indoor, "outdoor": _outdoor}
 
 
-def make_scene(name: str, seed: int) -> SceneSpec:
-    """The named scene drawn from a seed."""
-    return SCENES[name](np.random.default_rng(seed))
+def make_scene(name: str, seed: int, variant: OutdoorVariant | None = None) -> SceneSpec:
+    """The named scene drawn from a seed; an outdoor scene as the variant asks (today's by default)."""
+    rng = np.random.default_rng(seed)
+    if variant is not None:
+        if name != "outdoor":
+            raise ValueError(f"only the outdoor scene has variants (ground, height, cable), not {name!r}")
+        return _outdoor(rng, variant)
+    return SCENES[name](rng)
 
 
 def _pose(spec: SceneSpec, t_s: float) -> tuple[CameraPose, FloatArray, FloatArray]:
@@ -174,7 +191,8 @@ def simulate(spec: SceneSpec, duration_s: float, seed: int,
                 state = step_pendulum(state, dt_sub, cable.length_m + spec.load_radius_m, accel,
                                       t_s - (spec.substeps - j) * dt_sub, spec.damping_per_s)
         pose, pivot, _ = _pose(spec, t_s)
-        image = renderer.render(pose, pivot, state.n, cable.length_m, cable.diameter_m, spec.load_radius_m)
+        image = renderer.render(pose, pivot, state.n, cable.length_m, cable.diameter_m, spec.load_radius_m,
+                                with_cable=spec.cable_visible)
         if k == 0:
             sensor.reset(image, int(t_us[0]))
         else:
