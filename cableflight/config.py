@@ -95,6 +95,23 @@ class EstimatorConfig(_Section):
     """Section IV of the paper; defaults are Table II's outdoor set and the values tuned in simulation."""
 
     window_ms: float = Field(default=25.0, gt=0.0, le=500.0)
+    # "pencil": the cable as the best ray of the pencil of lines through the attachment point's image
+    # (estimation/pencil.py, ray_detection.py); "rules": the paper's clusters and line fit with the rules
+    # added to pass the simulator's scenes (detection.py).
+    detector: Literal["pencil", "rules"] = "pencil"
+    # The pencil's cells: ray bins ray_bin_px wide at the image centre, cells ray_cell_px long along a ray.
+    ray_bin_px: float = Field(default=3.0, gt=0.0, le=64.0)
+    ray_cell_px: float = Field(default=3.0, gt=0.0, le=64.0)
+    # The ground under a ray is judged from this many ray bins on each side of it (past its neighbours).
+    ray_background_bins: int = Field(default=8, ge=2, le=64)
+    # A cell supports the cable when its events beat the ground's by this many sigmas of their noise; a
+    # ray is the cable when its score beats the other rays' by ray_min_sigmas (robust spread).
+    ray_noise_sigmas: float = Field(default=1.0, ge=0.0)
+    ray_min_sigmas: float = Field(default=5.0, ge=0.0)
+    # The cable is seen along at least this many pixels of its ray, and in this share of its ray's cells
+    # from the image border to the load: what hangs into view from A, not texture lined up for a stretch.
+    ray_min_length_px: float = Field(default=30.0, ge=0.0)
+    ray_min_support: float = Field(default=0.5, ge=0.0, le=1.0)
     voxel_u_px: int = Field(default=10, ge=1, le=64)
     voxel_v_px: int = Field(default=3, ge=1, le=64)
     voxel_ms: float = Field(default=5.0, gt=0.0, le=100.0)

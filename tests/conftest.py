@@ -12,7 +12,7 @@ from collections.abc import Iterator  # noqa: E402
 
 import pytest  # noqa: E402
 
-from cableflight.sim.scenes import SimulatedScene, make_scene, simulate  # noqa: E402
+from cableflight.sim.scenes import OutdoorVariant, SimulatedScene, make_scene, simulate  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -25,6 +25,12 @@ def indoor_scene() -> SimulatedScene:
 def outdoor_scene() -> SimulatedScene:
     """2 s of outdoor flight (seed 12) over textured ground, about 1.6 million events/s."""
     return simulate(make_scene("outdoor", 12), 2.0, 12)
+
+
+@pytest.fixture(scope="session")
+def fine_ground_scene() -> SimulatedScene:
+    """2 s of outdoor flight (seed 13) over ground textured to the pixel (1/f), as real ground looks."""
+    return simulate(make_scene("outdoor", 13, OutdoorVariant(ground="fine")), 2.0, 13)
 
 
 @pytest.fixture(scope="session", autouse=True)

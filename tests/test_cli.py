@@ -53,7 +53,7 @@ def test_estimate_writes_csv_report_and_plot(recording: Path, capsys: pytest.Cap
     report = json.loads((recording / "r.json").read_text())
     assert report["accuracy"]["detection_rate"] > 0.9
     assert report["timings_us"]["total"]["median_us"] > 0
-    assert {"window", "clustering", "bezier"} <= report["timings_us"].keys()
+    assert {"window", "line_fit", "bezier"} <= report["timings_us"].keys()
     assert (recording / "fig.png").read_bytes()[:4] == b"\x89PNG"
     assert "phi_L" in capsys.readouterr().out
 
@@ -120,7 +120,8 @@ def test_unwritable_output_is_one_line(recording: Path, tmp_path: Path, capsys: 
     assert err.startswith("cableflight: error: ") and "Traceback" not in err and "\n" not in err
     assert main(["simulate-events", "--scene", "indoor", "--ground", "fine", "--out", str(tmp_path / "s")]) == 1
     err = capsys.readouterr().err.strip()
-    assert err == "cableflight: error: simulate-events: --ground, --height and --no-cable apply to --scene outdoor only"
+    assert err == ("cableflight: error: simulate-events: --ground, --height, --motion and --no-cable apply to "
+                   "--scene outdoor only")
 
 
 def test_study_feedback_prints_writes_json_and_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -29,7 +29,9 @@ from cableflight.estimation.detection import (
 )
 from cableflight.estimation.history import DetectionHistory
 from cableflight.estimation.line import CableLine
+from cableflight.estimation.pencil import Pencil, PencilWindow
 from cableflight.estimation.pendulum_track import PendulumSettings, PendulumTrack
+from cableflight.estimation.ray_detection import RayDetector, RaySettings
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec, VoxelWindow
 from cableflight.events.types import EventArray
 from cableflight.frames import cable_state
@@ -170,6 +172,16 @@ class CableEstimator:
         self.last_measurement: CableMeasurement | None = None
         self.last_prediction: tuple[float, float] | None = None  # where the latest update expected the end
         self.last_fit: BezierFit | None = None  # the smoother's latest fit (the estimate until the pendulum settles)
+        self.rays: PencilWindow | None = None
+        self.ray_detector: RayDetector | None = None
+        if est.detector == "pencil":
+            attach_C = self.geometry.R_BC.T @ (-self.geometry.p_B)
+            pencil = Pencil(self.geometry.camera, attach_C, config.cable.diameter_m, est.ray_bin_px, est.ray_cell_px)
+            self.rays = PencilWindow(pencil, self.spec.window_us)
+            self.ray_detector = RayDetector(pencil, RaySettings(
+                est.ray_background_bins, est.ray_noise_sigmas, est.ray_min_sigmas, est.gate_px, est.edge_margin_px,
+                est.ray_min_length_px, est.ray_min_support,
+            ))
 
     @property
     def update_period_us(self) -> int:
@@ -184,6 +196,8 @@ class CableEstimator:
         timer: StageTimer | None = None,
     ) -> CableEstimate:
         """Take the events since the last update (t <= t_now_us) and estimate the cable state at t_now_us."""
+        if self.rays is not None and self.ray_detector is not None:
+            return self._update_on_rays(self.rays, self.ray_detector, events, t_now_us, attitude, timer)
         self.window.advance(events, t_now_us)
         _lap(timer, "window")
         cloud = self.window.mixed_voxels()
@@ -198,6 +212,72 @@ class CableEstimator:
         estimate = self._estimate(t_now_us, R_WB, measurement, len(cloud), timer)
         _lap(timer, "geometry")
         return estimate
+
+    def _update_on_rays(self, rays: PencilWindow, detector: RayDetector, events: EventArray, t_now_us: int,
+                        attitude: AttitudeSource, timer: StageTimer | None) -> CableEstimate:
+        """update() with the pencil detector: the same track, pendulum and smoother around find_cable."""
+        rays.advance(events, t_now_us)
+        _lap(timer, "window")
+        R_WB = attitude.rotation(t_now_us)
+        measurement = self._measure_on_rays(rays, detector, t_now_us, R_WB, streaming=events.shape[0] > 0)
+        if measurement is not None:
+            self._remember(measurement, attitude)
+        _lap(timer, "line_fit")
+        estimate = self._estimate(t_now_us, R_WB, measurement, int(np.count_nonzero(rays.counts)), timer)
+        _lap(timer, "geometry")
+        return estimate
+
+    def _measure_on_rays(self, rays: PencilWindow, detector: RayDetector, t_now_us: int, R_WB: FloatArray,
+                         streaming: bool) -> CableMeasurement | None:
+        """The cable's end on the best ray of the pencil, or None (see ray_detection.py)."""
+        camera, est = self.geometry.camera, self.config.estimator
+        predicted, gate_px = self._ray_prediction(t_now_us, R_WB)
+        self.last_prediction = predicted
+        gate: tuple[float, float] | None = None
+        if predicted is not None:
+            gu, gv = camera.undistort(*predicted)
+            gate = (float(gu), float(gv))
+        found = detector.find(rays, gate, gate_px)
+        if found is None:
+            if (gate is not None and streaming and self._pendulum_settled()
+                    and detector.events_near(rays, gate) <= est.quiet_max_events):
+                self._stay_still(t_now_us, R_WB)
+                return None  # a still cable makes no events: it is where it was
+            self._misses += 1
+            return None
+        end = np.array([float(x) for x in camera.distort_pixel(*found.end_uv)])
+        if predicted is None:
+            if not self._confirmed(end):
+                return None
+            self._track_length = 0
+            if not (self._pendulum_settled() and self._coasting_within(t_now_us)):
+                self.pendulum.stop()
+        self._track_length += 1
+        self._misses = 0
+        self._line = found.line
+        seen = (float(end[0]), float(end[1]))
+        self._last = self._median_end(seen, fresh=predicted is None)
+        self._last_seen, self._last_seen_us = seen, t_now_us
+        # The run ends at the far side of the load's outline: its centre lies a load radius back, and
+        # h(u, v) puts it end_offset_m past the cable's end (a ball hung at its top: its radius).
+        u, v = self._load_centre(end, found.line, self.config.cable.end_offset_m)
+        self.last_measurement = CableMeasurement(min(found.t_us, t_now_us), u, v, found.support, found.line)
+        return self.last_measurement
+
+    def _ray_prediction(self, t_now_us: int, R_WB: FloatArray) -> tuple[tuple[float, float] | None, float]:
+        """Where the track expects the load, and how far from it the load may be seen: the gate, grown by
+        what the load can have moved (Eq. 8's speed bound) since it was last seen. The track lives as long
+        as its estimate may coast (pendulum_coast_ms); then anything anywhere may start a new one."""
+        est = self.config.estimator
+        since_us = t_now_us - self._last_seen_us
+        if self._last is None or since_us > est.pendulum_coast_ms * 1000:
+            return None, est.gate_px
+        n_W = self.pendulum.direction_at(t_now_us, R_WB[:, 2])
+        uv = self._last
+        if n_W is not None and (x_C := self._in_camera(n_W, R_WB))[2] > 0.0:
+            u, v = self.geometry.camera.project(x_C)
+            uv = (float(u), float(v))
+        return uv, est.gate_px + est.max_speed_px_s * since_us / 1e6
 
     def _prediction(self, t_now_us: int, R_WB: FloatArray) -> tuple[float, float] | None:
         """Where the load end is expected now: the pendulum's direction seen by the camera posed as it is,
@@ -236,7 +316,7 @@ class CableEstimator:
                 self._stay_still(t_now_us, R_WB)
                 return None  # not a miss: the cable is where it was
         if found is not None and predicted is None:
-            if not self._confirmed(found):
+            if not self._confirmed(found.end):
                 found = None
             else:
                 self._track_length = 0  # a new track: what it sees first may be ground, not the load
@@ -398,11 +478,11 @@ class CableEstimator:
             return False  # the reference is not on this line (a take-over elsewhere): it follows the line
         return -ahead > FALL_BACK_RATIO * self.config.estimator.line_support_px + self._moved_px(t_now_us)
 
-    def _load_centre(self, end: FloatArray, line: CableLine) -> tuple[float, float]:
+    def _load_centre(self, end: FloatArray, line: CableLine, radius_m: float | None = None) -> tuple[float, float]:
         """The seen end, undistorted, stepped back along the line by the image radius of the load whose
-        outline's far tip the detector reached (load_tip_radius_m)."""
+        outline's far tip the detector reached (load_tip_radius_m unless given)."""
         u, v = self.geometry.camera.undistort(end[0], end[1])
-        radius = self.config.estimator.load_tip_radius_m
+        radius = self.config.estimator.load_tip_radius_m if radius_m is None else radius_m
         if radius <= 0.0:
             return float(u), float(v)
         z = self.geometry.depth_at(float(u), float(v))
@@ -411,14 +491,14 @@ class CableEstimator:
         step = self.geometry.camera.fx * radius / z
         return float(u - step * line.direction[0]), float(v - step * line.direction[1])
 
-    def _confirmed(self, found: CableDetection) -> bool:
+    def _confirmed(self, end: FloatArray) -> bool:
         """Acquiring (no prediction): a line counts as the cable once it has been seen, each time near
         where it was, for `confirm_updates` updates in a row. Transient lines on the ground do not last."""
         gate = self.config.estimator.gate_px
-        if self._tentative and near_prediction(found.end, self._tentative[-1], gate):
-            self._tentative.append((float(found.end[0]), float(found.end[1])))
+        if self._tentative and near_prediction(end, self._tentative[-1], gate):
+            self._tentative.append((float(end[0]), float(end[1])))
         else:
-            self._tentative = [(float(found.end[0]), float(found.end[1]))]
+            self._tentative = [(float(end[0]), float(end[1]))]
         if len(self._tentative) < self.config.estimator.confirm_updates:
             return False
         self._tentative = []

@@ -24,8 +24,17 @@ def _truth(scene: SimulatedScene) -> dict[str, np.ndarray]:
     return dict(zip(TRUTH_HEADER, [scene.t_us / 1e6, *scene.truth.T], strict=True))
 
 
-def _estimate(scene: SimulatedScene) -> EstimateTable:
-    return estimate_recording(scene.events, scene.config, AttitudeTrack.from_samples(scene.t_us, *scene.attitude.T))
+def _estimate(scene: SimulatedScene, config: Config | None = None) -> EstimateTable:
+    track = AttitudeTrack.from_samples(scene.t_us, *scene.attitude.T)
+    return estimate_recording(scene.events, config or scene.config, track)
+
+
+def _rules(config: Config) -> Config:
+    """The config with the rules detector: the tests of its held ends, walks and fallbacks."""
+    return config.model_copy(update={"estimator": config.estimator.model_copy(update={"detector": "rules"})})
+
+
+RULES = {"detector": "rules"}
 
 
 def test_indoor_accuracy_and_detection(indoor_scene: SimulatedScene) -> None:
@@ -43,14 +52,27 @@ def test_indoor_accuracy_and_detection(indoor_scene: SimulatedScene) -> None:
 
 
 def test_outdoor_accuracy_and_detection(outdoor_scene: SimulatedScene) -> None:
-    """Busy ground at over 1.5 Mev/s, the vehicle manoeuvring and vibrating (measured: 1.5 / 1.2 deg, 98 %)."""
-    table = _estimate(outdoor_scene)
+    """Blob ground at over 1.5 Mev/s, the vehicle manoeuvring and vibrating, the rules detector (measured:
+    1.5 / 1.2 deg, 98 %). The pencil detector scores 0.37 / 1.33 deg here, at 90.5 % detection."""
+    table = _estimate(outdoor_scene, _rules(outdoor_scene.config))
     score = accuracy(table, _truth(outdoor_scene))
     print(score)
     assert outdoor_scene.stats["events_per_s"] >= 1.5e6
     assert score.detection_rate >= 0.97
     assert score.rmse_phi_L_deg <= 2.0
     assert score.rmse_theta_L_deg <= 2.0
+
+
+def test_over_fine_ground_the_pencil_detector_holds_where_the_rules_fail(fine_ground_scene: SimulatedScene) -> None:
+    """Ground textured to the pixel, 2-9 Mev/s: the rules detector's clusters span the image and its ends
+    go to the ground; the pencil detector finds the cable's ray."""
+    pencil = accuracy(_estimate(fine_ground_scene), _truth(fine_ground_scene))
+    rules = accuracy(_estimate(fine_ground_scene, _rules(fine_ground_scene.config)), _truth(fine_ground_scene))
+    print(pencil, rules)
+    assert fine_ground_scene.config.estimator.detector == "pencil"
+    assert pencil.detection_rate >= 0.9
+    assert max(pencil.rmse_phi_L_deg, pencil.rmse_theta_L_deg) <= 2.0
+    assert max(rules.rmse_phi_L_deg, rules.rmse_theta_L_deg) > 2 * max(pencil.rmse_phi_L_deg, pencil.rmse_theta_L_deg)
 
 
 def test_without_attitude_the_outdoor_estimate_is_worse(outdoor_scene: SimulatedScene) -> None:
@@ -61,7 +83,7 @@ def test_without_attitude_the_outdoor_estimate_is_worse(outdoor_scene: Simulated
 
 
 def test_incremental_estimator_equals_the_from_scratch_reference(indoor_scene: SimulatedScene) -> None:
-    fast, ref = CableEstimator(indoor_scene.config), reference_estimator(indoor_scene.config)
+    fast, ref = CableEstimator(_rules(indoor_scene.config)), reference_estimator(indoor_scene.config)
     track = AttitudeTrack.level()
     compared = 0
     for t_now, batch in iter_updates(indoor_scene.events[:200_000], fast.update_period_us):
@@ -170,7 +192,7 @@ def _last(updates: Iterator[tuple[int, CableEstimate]]) -> CableEstimate:
 
 
 def test_an_end_that_jumps_outwards_is_measured_but_not_held_against_the_walk_back() -> None:
-    config = Config.model_validate({})
+    config = Config.model_validate({"estimator": RULES})
     steady = [150] * 120  # longer than the Bezier's history: the track is established, holds may start
     # A load end gone quiet (the walk falls 30 px short, nothing beyond): once the 25 ms window holds
     # none of the old end's events (5 updates), the end is held where it was last seen.
@@ -202,7 +224,7 @@ def test_an_end_falling_back_in_quick_steps_is_held_until_the_load_can_have_move
     # longer walk: each step is within the hold's allowance, but both together are faster than the
     # load moves. Taken as the end last seen, the first step carried the hold's reference up the cable
     # and the second was not held either (the walk's end straight away).
-    config = Config.model_validate({})
+    config = Config.model_validate({"estimator": RULES})
     est = CableEstimator(config)
     seen = _run(est, [150] * 120 + [167] * 3 + [184] * 10, np.random.default_rng(3))
     steps = [round(v) for v in seen[120:]]
@@ -219,7 +241,7 @@ def test_a_quiet_load_end_is_held_once_the_track_has_lasted_a_share_of_the_bezie
     # The quiet load end of the first test, on a track 50 detections old (the Bezier holds 100, the
     # hold starts at HOLD_AFTER_HISTORY_SHARE = 40 %): held. On one 30 detections old it may still be
     # on ground texture, and nothing is held yet.
-    config = Config.model_validate({})
+    config = Config.model_validate({"estimator": RULES})
     seen = _run(CableEstimator(config), [150] * 50 + [180] * 8, np.random.default_rng(1))
     assert all(v == pytest.approx(150.0, abs=3.0) for v in seen[-3:])
     seen = _run(CableEstimator(config), [150] * 30 + [180] * 8, np.random.default_rng(1))
@@ -331,7 +353,7 @@ def test_the_pendulum_is_the_estimate_once_it_has_settled() -> None:
 def test_a_track_re_acquired_within_the_coast_keeps_the_settled_pendulum_one_after_it_starts_afresh() -> None:
     coast_updates = 50  # pendulum_coast_ms = 250 by default
     settled = [150] * 160
-    est = CableEstimator(Config.model_validate({}))
+    est = CableEstimator(Config.model_validate({"estimator": RULES}))
     _run(est, settled + [None] * 20, np.random.default_rng(6))
     assert est.last_prediction is None  # re-acquiring: no gate...
     assert est.pendulum.started  # ...but nothing has been seen elsewhere: the old track's state is carried
@@ -339,7 +361,7 @@ def test_a_track_re_acquired_within_the_coast_keeps_the_settled_pendulum_one_aft
     _run_from(est, 180, [150] * 10, np.random.default_rng(7))
     assert est.last_prediction is not None  # tracking again (a new track, 100 ms after the loss)...
     assert est.pendulum.corrections > at_the_loss  # ...on the same pendulum, still the estimate
-    late = CableEstimator(Config.model_validate({}))
+    late = CableEstimator(Config.model_validate({"estimator": RULES}))
     _run(late, settled + [None] * (coast_updates + 10) + [150] * 10, np.random.default_rng(6))
     assert late.last_prediction is not None  # tracking again, 300 ms after the loss...
     assert not late.pendulum.started  # ...afresh: the smoother predicts until the new track has lasted
@@ -408,7 +430,7 @@ def test_a_cable_gone_from_the_gate_is_not_quiet() -> None:
     each other show up 60 px to either side (beyond the gate; neither dominant, so neither takes over):
     that is no still cable. Those updates are misses and the track is re-acquired, not held at the
     empty gate with a valid estimate."""
-    est = CableEstimator(Config.model_validate({}))
+    est = CableEstimator(Config.model_validate({"estimator": RULES}))
     track, period, rng = AttitudeTrack.level(), est.update_period_us, np.random.default_rng(10)
     _run(est, [HANGING_V] * 160, rng)
     assert est.pendulum.corrections >= est.config.estimator.pendulum_estimate_after

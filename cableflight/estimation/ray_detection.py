@@ -1,0 +1,263 @@
+"""Which ray of the pencil is the cable, and where along it the load is: one score, no special cases.
+
+For every ray and every cell along it, the mixed-polarity events beyond what the ground would put there
+are counted against the noise of that count. The ground's share comes from the rays beside it (the
+same cells along, background_rays on each side past the ray's own neighbours): texture varies over the
+image, and its density at the same distance from a is the fairest guess for what lies under the cable.
+Events of clustered sensor output are not independent: the noise of a count is its expectation (plus
+one, for empty ground) times the dispersion the whole image shows, its counts' variance over their mean.
+
+A cell's evidence is its excess less noise_sigmas of that noise. The cable runs from where it enters
+the image to the load, so the score of "the load is at cell j of ray k" is the sum of the evidence from
+the ray's start to j: a gap in the cable costs what it lacks, a stretch of ground beyond the load costs
+its noise, and ground texture lined up with the cable past the load does not add up. The best end of
+each ray is the maximum of that running sum; the cable is the best ray within the gate of where the
+track expects the load (any ray while acquiring), if its score stands out from the other rays' by
+min_sigmas (robust spread), its end lies inside the image (a line on the ground runs on to the far
+border; a load does not), and it is a cable hanging into view: at least min_length_px of it supported,
+and at least min_support of its cells from the border to the end (a cable moving in the image makes
+events along its whole length; texture lined up with a ray for a stretch does not).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from cableflight.estimation.line import CableLine
+from cableflight.estimation.pencil import Pencil, PencilWindow
+
+__all__ = ["RayDetection", "RayDetector", "RaySettings"]
+
+FloatArray = npt.NDArray[np.float64]
+# A bin's squared deviation counts up to 3 sigma (P = 0.3 % under the ground alone): the cable is evidence
+# spread along its length, and one bright spot on a ray (a lamp, a glint, a stone) must not outweigh it.
+CHI_CAP = 9.0
+
+
+@dataclass(frozen=True, slots=True)
+class RaySettings:
+    """What find_cable weighs (config.toml's [estimator] documents each)."""
+
+    background_rays: int
+    noise_sigmas: float
+    min_sigmas: float
+    gate_px: float
+    edge_margin_px: float
+    min_length_px: float
+    min_support: float
+
+
+@dataclass(frozen=True, slots=True)
+class RayDetection:
+    """The cable found on one ray: its line, its load end (undistorted px), when the end was seen, and
+    how strongly (cells above the ground, events above it, and the score's distance from the other rays')."""
+
+    line: CableLine
+    end_uv: tuple[float, float]
+    s_end: float
+    t_us: int
+    support: int
+    excess: float
+    sigmas: float
+
+
+@dataclass(frozen=True, slots=True)
+class _Evidence:
+    grid: FloatArray  # event counts (rays, cells)
+    density: FloatArray  # the ground's events per pixel about each ray and cell (rays, cells)
+    running: FloatArray  # each ray's evidence summed from its start (rays, cells)
+    above: npt.NDArray[np.bool_]  # cells whose band beats the allowance
+    dispersion: float  # the counts' variance over their mean, across the image
+
+
+def _band_sums(values_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np.intp]) -> FloatArray:
+    """Sums over bins [lo, hi) of each cell's column, from the column-wise cumulative sums (rays + 1, cells);
+    lo and hi are flat indices into them (_Bands), which np.take gathers 10x faster than take_along_axis."""
+    flat = values_cs.ravel()
+    out: FloatArray = np.take(flat, hi) - np.take(flat, lo)
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class _Bands:
+    """Per bin and cell of the pencil, as flat indices into (rays + 1, cells) cumulative sums: the bin's
+    band (the cable's reach) and the ground beside it on each side; and what only the pencil decides."""
+
+    near_lo: npt.NDArray[np.intp]
+    near_hi: npt.NDArray[np.intp]
+    far_lo: npt.NDArray[np.intp]
+    far_hi: npt.NDArray[np.intp]
+    left_area: FloatArray  # pixels in the ground beside each band, at least 1
+    right_area: FloatArray
+    has_left: npt.NDArray[np.bool_]  # the pencil's edge leaves that side some bins
+    has_right: npt.NDArray[np.bool_]
+    inside: npt.NDArray[np.bool_]
+
+
+def _bands(pencil: Pencil, k: int) -> _Bands:
+    half, rays, cells = pencil.half_width, pencil.rays, pencil.cells
+    b = np.arange(rays)[:, None]
+    column = np.arange(cells)[None, :]
+
+    def flat(bins: npt.NDArray[np.int64]) -> npt.NDArray[np.intp]:
+        return (np.clip(bins, 0, rays) * cells + column).astype(np.intp)
+
+    # The ground about bin b: k bins each side beyond the cable's reach (half) from it.
+    near_lo, near_hi = flat(b - half), flat(b + half + 1)
+    far_lo, far_hi = flat(b - half - k), flat(b + half + 1 + k)
+    area_cs = np.vstack([np.zeros((1, cells)), np.cumsum(pencil.area, axis=0)])
+    left_area = np.maximum(_band_sums(area_cs, far_lo, near_lo), 1.0)
+    right_area = np.maximum(_band_sums(area_cs, near_hi, far_hi), 1.0)
+    return _Bands(near_lo, near_hi, far_lo, far_hi, left_area, right_area, far_lo < near_lo, near_hi < far_hi,
+                  pencil.area > 0)
+
+
+def _standing_out(pencil: Pencil, bands: _Bands, grid: FloatArray, noise_sigmas: float
+                  ) -> tuple[FloatArray, FloatArray, float]:
+    """Per bin and cell, the band's summed standing out from the ground (in units of its variance,
+    capped, less its mean under the ground alone, less noise_sigmas of its spread), the ground's
+    density about it, and the image's dispersion."""
+    area, inside = pencil.area, bands.inside
+    zero = np.zeros((1, grid.shape[1]))
+    grid_cs = np.vstack([zero, np.cumsum(grid, axis=0)])
+    left = _band_sums(grid_cs, bands.far_lo, bands.near_lo) / bands.left_area
+    right = _band_sums(grid_cs, bands.near_hi, bands.far_hi) / bands.right_area
+    # A side clipped away by the pencil's edge is judged by the other side alone.
+    left = np.where(bands.has_left, left, right)
+    right = np.where(bands.has_right, right, left)
+    density = 0.5 * (left + right)
+    expected = density * area
+    residual = np.where(inside, grid - expected, 0.0)
+    # The mean squared deviation in units of the Poisson variance, its top 1 % left out (the cable
+    # itself covers under 1 % of the cells, and must not raise the noise it is judged against).
+    scaled = (residual * residual)[inside] / (expected[inside] + 1.0)
+    dispersion = 1.0
+    if scaled.size:
+        top = int(0.99 * (scaled.size - 1))
+        dispersion = max(float(np.partition(scaled, top)[: top + 1].mean()), 1.0)
+    # A bin stands out when it differs from the ground on both sides the same way, by the lesser of the
+    # two: where the ground's density steps (a shadow's edge, a field's) along a ray, the dense side's
+    # bins exceed the sparse side's ground but not their own.
+    r_left, r_right = grid - left * area, grid - right * area
+    lesser = np.where(r_left * r_right > 0, np.minimum(r_left * r_left, r_right * r_right), 0.0)
+    # Less its mean under the ground alone: 1 where the ground is busy, 0 where it is empty (no events,
+    # no deviation: an empty floor is no evidence against the cable, nor for it).
+    null = np.where(inside, expected / (expected + 1.0), 0.0)
+    chi = np.where(inside, np.minimum(lesser / (dispersion * (expected + 1.0)), CHI_CAP) - null, 0.0)
+    chi_cs = np.vstack([zero, np.cumsum(chi, axis=0)])
+    null_cs = np.vstack([zero, np.cumsum(null * null, axis=0)])
+    cable = _band_sums(chi_cs, bands.near_lo, bands.near_hi) - noise_sigmas * _allowance(
+        null_cs, bands.near_lo, bands.near_hi)
+    return cable, density, dispersion
+
+
+def _evidence(pencil: Pencil, bands: _Bands, grid: FloatArray, settings: RaySettings) -> _Evidence:
+    band, density, dispersion = _standing_out(pencil, bands, grid, settings.noise_sigmas)
+    evidence = np.where(bands.inside, band, 0.0)
+    return _Evidence(grid, density, np.cumsum(evidence, axis=1), evidence > 0.0, dispersion)
+
+
+def _allowance(null_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np.intp]) -> FloatArray:
+    """A band's spread under the ground alone: sqrt(2) per busy bin in quadrature (a chi-square's), and
+    one unit more, so that a stray event on empty ground is not evidence."""
+    out: FloatArray = np.sqrt(2.0 * _band_sums(null_cs, lo, hi) + 1.0)
+    return out
+
+
+def _gate(pencil: Pencil, shape: tuple[int, int], predicted_uv: tuple[float, float], gate_px: float
+          ) -> npt.NDArray[np.bool_]:
+    """The bins and cells whose centre lies within gate_px of the predicted end."""
+    ray_p, s_p = pencil.coordinates(*predicted_uv)
+    ray = pencil.ray_lo + (np.arange(shape[0]) + 0.5) * pencil.step
+    s = pencil.s_lo + (np.arange(shape[1]) + 0.5) * pencil.cell_px
+    across = (ray - ray_p) * (1.0 if pencil.at_infinity else abs(s_p))
+    return np.asarray((across[:, None] ** 2 + (s[None, :] - s_p) ** 2) <= gate_px * gate_px)
+
+
+class RayDetector:
+    """find_cable over one pencil: its bands worked out once."""
+
+    def __init__(self, pencil: Pencil, settings: RaySettings) -> None:
+        self.pencil = pencil
+        self.settings = settings
+        self._bands = _bands(pencil, settings.background_rays)
+
+    def find(self, window: PencilWindow, predicted_uv: tuple[float, float] | None,
+             gate_px: float | None = None) -> RayDetection | None:
+        """The cable in this window, or None; predicted_uv is where the track expects the load (undistorted),
+        within gate_px (the settings' gate by default)."""
+        pencil, settings = self.pencil, self.settings
+        grid = window.grid()
+        if pencil.rays < 2 or not bool(grid.any()):
+            return None
+        ev = _evidence(pencil, self._bands, grid, settings)
+        running = ev.running
+        candidates = running if predicted_uv is None else np.where(
+            _gate(pencil, running.shape, predicted_uv, gate_px or settings.gate_px), running, -np.inf)
+        ray, cell = divmod(int(np.argmax(candidates)), running.shape[1])
+        score = float(candidates[ray, cell])
+        if not score > 0.0:
+            return None
+        sigmas = _stands_out(running, ray, score, settings.background_rays, 1.0)
+        if predicted_uv is None and sigmas < settings.min_sigmas:
+            return None  # acquiring: the best of all rays must stand out from the rest
+        return _detection(window, ev, ray, cell, sigmas, settings)
+    def events_near(self, window: PencilWindow, uv: tuple[float, float]) -> float:
+        """All events in the bins about the ray through uv within the gate of it along the ray: what a
+        cable hanging still there would leave (noise alone)."""
+        pencil = self.pencil
+        grid = window.grid()
+        near = _gate(pencil, grid.shape, uv, self.settings.gate_px)
+        ray_p, _ = pencil.coordinates(*uv)
+        ray = int(np.clip(np.floor((ray_p - pencil.ray_lo) / pencil.step), 0, grid.shape[0] - 1))
+        lo, hi = max(ray - 1, 0), min(ray + 2, grid.shape[0])
+        return float(grid[lo:hi][near[lo:hi]].sum())
+
+
+def _stands_out(running: FloatArray, ray: int, score: float, k: int, floor: float) -> float:
+    """How many sigmas the chosen score lies above the best scores of the rays away from it that show
+    anything at all: ground texture lines up with many rays a little, a cable with one by far. Most
+    rays' best is no run at all (0), so the spread is that of the rays that have one."""
+    best = running.max(axis=1)
+    others = np.concatenate([best[: max(ray - k, 0)], best[ray + k + 1 :]])
+    some = others[others > 0.0]
+    if some.size < 3:
+        return score / floor
+    return (score - float(some.mean())) / max(float(some.std()), floor)
+
+
+# The ray's angle and the end's time are read from the cells this near the end (the cable's thin part).
+END_CELLS = 10
+
+
+def _detection(window: PencilWindow, ev: _Evidence, ray: int, cell: int, sigmas: float,
+               settings: RaySettings) -> RayDetection | None:
+    pencil, grid = window.pencil, ev.grid
+    lo, hi = max(ray - 1, 0), min(ray + 2, pencil.rays)
+    near_end = slice(max(cell - END_CELLS, 0), cell + 1)
+    excess = np.maximum(grid[lo:hi, near_end] - ev.density[lo:hi, near_end] * pencil.area[lo:hi, near_end], 0.0)
+    weight = excess.sum(axis=1)
+    total = float(weight.sum())
+    bin_coord = float((np.arange(lo, hi) + 0.5) @ weight) / total if total > 0 else ray + 0.5
+    coord = pencil.ray_lo + bin_coord * pencil.step
+    s_end = pencil.s_lo + (cell + 0.5) * pencil.cell_px
+    u, v = pencil.point(coord, s_end)
+    cam = pencil.camera
+    du, dv = cam.distort_pixel(u, v)
+    margin = settings.edge_margin_px
+    if not (margin <= float(du) <= cam.width - 1 - margin and margin <= float(dv) <= cam.height - 1 - margin):
+        return None  # the run reaches the border: a line across the ground, or the load leaving the view
+    if pencil.area[ray, cell + 1 :].sum() <= 0.0:
+        return None  # nothing of the image lies beyond the end along the ray: the end is the border
+    last = slice(max(cell - 1, 0), cell + 1)
+    n = float(grid[lo:hi, last].sum())
+    epoch = window.epoch_us or 0
+    t_us = epoch + round(float(window.time_grid()[lo:hi, last].sum()) / n) if n > 0 else window.newest_us
+    support = int(ev.above[ray, : cell + 1].sum())
+    seen = int((pencil.area[ray, : cell + 1] > 0).sum())
+    if support * pencil.cell_px < settings.min_length_px or support < settings.min_support * seen:
+        return None  # not a cable hanging into view: too short, or not continuous from the border
+    return RayDetection(pencil.line(coord), (u, v), s_end, int(t_us), support, total, sigmas)

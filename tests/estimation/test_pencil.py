@@ -1,0 +1,214 @@
+"""The pencil detector on small generated scenes: each way the ground or the view can fool a detector.
+
+Events are drawn, not rendered: ground texture as events spread over the whole image at a rate, the
+cable as events along its image (from the border to the load, its width growing towards the lens).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from cableflight.config import Config
+from cableflight.estimation.camera import CableGeometry
+from cableflight.estimation.pencil import Pencil, PencilWindow
+from cableflight.estimation.ray_detection import RayDetection, RayDetector, RaySettings
+from cableflight.events.types import EVENT_DTYPE, EventArray
+
+PERIOD_US = 5000
+WINDOW_US = 25000
+
+
+def _pencil(config: Config) -> Pencil:
+    geometry = CableGeometry.from_config(config)
+    est = config.estimator
+    return Pencil(geometry.camera, geometry.R_BC.T @ (-geometry.p_B), config.cable.diameter_m, est.ray_bin_px,
+                  est.ray_cell_px)
+
+
+def _settings(config: Config) -> RaySettings:
+    est = config.estimator
+    return RaySettings(est.ray_background_bins, est.ray_noise_sigmas, est.ray_min_sigmas, est.gate_px,
+                       est.edge_margin_px, est.ray_min_length_px, est.ray_min_support)
+
+
+def find_cable(window: PencilWindow, predicted_uv: tuple[float, float] | None, settings: RaySettings
+               ) -> RayDetection | None:
+    return RayDetector(window.pencil, settings).find(window, predicted_uv)
+
+
+def _events(x: np.ndarray, y: np.ndarray, t0: int, rng: np.random.Generator) -> EventArray:
+    keep = (x >= 0) & (x < 346) & (y >= 0) & (y < 260)
+    x, y = x[keep], y[keep]
+    out = np.empty(x.shape[0], dtype=EVENT_DTYPE)
+    out["x"], out["y"] = x.astype(np.uint16), y.astype(np.uint16)
+    out["p"] = rng.integers(0, 2, x.shape[0])
+    out["t"] = np.sort(rng.integers(t0 + 1, t0 + PERIOD_US + 1, x.shape[0]))
+    return out
+
+
+def _ground(rng: np.random.Generator, rate_per_s: float) -> tuple[np.ndarray, np.ndarray]:
+    n = rng.poisson(rate_per_s * PERIOD_US / 1e6)
+    return rng.uniform(0, 346, n), rng.uniform(0, 260, n)
+
+
+def _cable(rng: np.random.Generator, a: np.ndarray, load: tuple[float, float], n: int,
+           to_border: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Events along the ray from a through the load, from the load away from a (to the border), a
+    little wider further from the load; with to_border=False a line through a across the whole image."""
+    d = np.asarray(load) - a
+    r_load = float(np.hypot(*d))
+    d /= r_load
+    r = rng.uniform(r_load if to_border else 0.0, r_load + 400.0, n)
+    across = rng.normal(0.0, 0.6 + 4.0 * np.clip((r - r_load) / 300.0, 0.0, 1.0), n)
+    return a[0] + r * d[0] - across * d[1], a[1] + r * d[1] + across * d[0]
+
+
+def _fly(window: PencilWindow, updates: int, make: Callable[[], tuple[np.ndarray, np.ndarray]],
+         rng: np.random.Generator) -> None:
+    """updates more updates, each of the events make() draws, after the window's latest."""
+    t0 = max(window.newest_us, 0)
+    for k in range(updates):
+        x, y = make()
+        window.advance(_events(x, y, t0 + k * PERIOD_US, rng), t0 + (k + 1) * PERIOD_US)
+
+
+@pytest.fixture
+def config() -> Config:
+    return Config()
+
+
+def test_finds_the_cable_over_ground_busier_than_it(config: Config) -> None:
+    """Ground at 4 Mev/s (100 k events in the window, 15 times the cable's): the end within a cell."""
+    rng = np.random.default_rng(1)
+    pencil = _pencil(config)
+    window = PencilWindow(pencil, WINDOW_US)
+    load = (190.0, 140.0)
+
+    def make() -> tuple[np.ndarray, np.ndarray]:
+        gx, gy = _ground(rng, 4e6)
+        cx, cy = _cable(rng, pencil.a, load, 1300)
+        return np.concatenate([gx, cx]), np.concatenate([gy, cy])
+
+    _fly(window, 5, make, rng)
+    found = find_cable(window, None, _settings(config))
+    assert found is not None
+    assert np.hypot(found.end_uv[0] - load[0], found.end_uv[1] - load[1]) <= 1.5 * config.estimator.ray_cell_px
+    assert found.sigmas >= config.estimator.ray_min_sigmas
+
+
+def test_texture_alone_is_no_cable(config: Config) -> None:
+    """Fine texture everywhere, clumped as real texture is, drifting as the ground does under a moving
+    vehicle: no ray is the cable."""
+    rng = np.random.default_rng(2)
+    window = PencilWindow(_pencil(config), WINDOW_US)
+    blobs = rng.uniform((0, 0), (346, 260), (600, 2))
+    velocity = np.array([60.0, 90.0]) * PERIOD_US / 1e6  # px per update
+
+    def make() -> tuple[np.ndarray, np.ndarray]:
+        blobs[:] = (blobs + velocity) % (346, 260)
+        gx, gy = _ground(rng, 2e6)
+        k = rng.integers(0, len(blobs), 8000)
+        bx, by = blobs[k, 0] + rng.normal(0, 1.5, k.size), blobs[k, 1] + rng.normal(0, 1.5, k.size)
+        return np.concatenate([gx, bx]), np.concatenate([gy, by])
+
+    found = 0
+    for k in range(100):
+        _fly(window, 1 if k else 5, make, rng)
+        found += find_cable(window, None, _settings(config)) is not None
+    assert found <= 1
+
+
+def test_small_objects_drifting_are_no_cable(config: Config) -> None:
+    """Two small objects crossing an empty view (the no-cable DVS recording's case)."""
+    rng = np.random.default_rng(3)
+    window = PencilWindow(_pencil(config), WINDOW_US)
+    found = 0
+    for k in range(60):
+        centres = np.array([[40 + 4 * k, 60.0], [300 - 3 * k, 200.0]])
+        pick = rng.integers(0, 2, 600)
+        x = centres[pick, 0] + rng.normal(0, 4, pick.size)
+        y = centres[pick, 1] + rng.normal(0, 4, pick.size)
+        noise_x, noise_y = _ground(rng, 2e4)
+        window.advance(_events(np.concatenate([x, noise_x]), np.concatenate([y, noise_y]), k * PERIOD_US, rng),
+                       (k + 1) * PERIOD_US)
+        found += find_cable(window, None, _settings(config)) is not None
+    assert found == 0
+
+
+def test_a_line_on_the_ground_through_a_is_no_cable(config: Config) -> None:
+    """A kerb lying exactly along a ray of the pencil runs on to the far border: no load ends it."""
+    rng = np.random.default_rng(4)
+    pencil = _pencil(config)
+    window = PencilWindow(pencil, WINDOW_US)
+
+    def make() -> tuple[np.ndarray, np.ndarray]:
+        gx, gy = _ground(rng, 1e6)
+        lx, ly = _cable(rng, pencil.a, (200.0, 130.0), 1500, to_border=False)
+        return np.concatenate([gx, lx]), np.concatenate([gy, ly])
+
+    _fly(window, 5, make, rng)
+    assert find_cable(window, None, _settings(config)) is None
+
+
+def test_the_load_leaving_the_image_is_no_detection(config: Config) -> None:
+    """The load past the top border: the cable's run reaches the border, no end is inside the image."""
+    rng = np.random.default_rng(5)
+    pencil = _pencil(config)
+    window = PencilWindow(pencil, WINDOW_US)
+
+    def make() -> tuple[np.ndarray, np.ndarray]:
+        gx, gy = _ground(rng, 5e5)
+        cx, cy = _cable(rng, pencil.a, (185.0, -15.0), 2000)
+        return np.concatenate([gx, cx]), np.concatenate([gy, cy])
+
+    _fly(window, 5, make, rng)
+    assert find_cable(window, None, _settings(config)) is None
+
+
+def test_the_gate_keeps_the_track_on_its_cable(config: Config) -> None:
+    """Two cables in view: with a prediction the one within the gate is found, not the stronger one."""
+    rng = np.random.default_rng(6)
+    pencil = _pencil(config)
+    window = PencilWindow(pencil, WINDOW_US)
+    near, strong = (150.0, 150.0), (250.0, 120.0)
+
+    def make() -> tuple[np.ndarray, np.ndarray]:
+        gx, gy = _ground(rng, 5e5)
+        ax, ay = _cable(rng, pencil.a, near, 600)
+        bx, by = _cable(rng, pencil.a, strong, 2400)
+        return np.concatenate([gx, ax, bx]), np.concatenate([gy, ay, by])
+
+    _fly(window, 5, make, rng)
+    anywhere = find_cable(window, None, _settings(config))
+    gated = find_cable(window, (near[0] + 8.0, near[1] - 6.0), _settings(config))
+    assert anywhere is not None and np.hypot(anywhere.end_uv[0] - strong[0], anywhere.end_uv[1] - strong[1]) < 6
+    assert gated is not None and np.hypot(gated.end_uv[0] - near[0], gated.end_uv[1] - near[1]) < 6
+
+
+def test_the_window_forgets_what_left_it(config: Config) -> None:
+    """Counts are exact running sums: after the window has passed with no events, nothing is left."""
+    rng = np.random.default_rng(7)
+    window = PencilWindow(_pencil(config), WINDOW_US)
+    _fly(window, 5, lambda: _ground(rng, 1e6), rng)
+    assert window.grid().sum() > 0
+    empty = np.empty(0, dtype=EVENT_DTYPE)
+    for k in range(5, 10):
+        window.advance(empty, (k + 1) * PERIOD_US)
+    assert not window.grid().any() and not window.time_grid().any()
+
+
+def test_pencil_maps_every_pixel_and_back(config: Config) -> None:
+    """coordinates() inverts point(), and every pixel lies in one cell."""
+    pencil = _pencil(config)
+    assert pencil.area.sum() == 346 * 260
+    for u, v in [(10.0, 10.0), (173.0, 130.0), (340.0, 250.0)]:
+        ray, s = pencil.coordinates(u, v)
+        assert np.allclose(pencil.point(ray, s), (u, v))
+    # The cable's image is far wider near the lens (the bottom border, the rays' start) than at the top.
+    seen = pencil.area > 0
+    cells = np.nonzero(seen.any(axis=0))[0]
+    assert pencil.half_width[seen[:, cells[0]], cells[0]].min() >= 2
+    assert pencil.half_width[seen[:, cells[-1]], cells[-1]].max() == 1
