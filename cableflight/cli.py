@@ -78,6 +78,8 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="outdoor: the ground under the camera: blobs (default), plain, fine or lines")
     sim.add_argument("--height", type=_positive_float, metavar="M", help="outdoor: flight height (8 m)")
     sim.add_argument("--no-cable", action="store_true", help="outdoor: the same flight, nothing hanging in view")
+    sim.add_argument("--motion", choices=["hover", "cruise", "aggressive"],
+                     help="outdoor: how the vehicle flies (cruise)")
 
     est = sub.add_parser("estimate", help="estimate the cable state from an event file")
     est.add_argument("events", type=Path, metavar="EVENTS")

@@ -64,10 +64,11 @@ def simulate_events(args: argparse.Namespace) -> int:
     from cableflight.sim.scenes import OutdoorVariant, make_scene, simulate
 
     variant = None
-    if args.ground is not None or args.height is not None or args.no_cable:
+    if args.ground is not None or args.height is not None or args.no_cable or args.motion is not None:
         if args.scene != "outdoor":
-            raise CableflightError("simulate-events: --ground, --height and --no-cable apply to --scene outdoor only")
-        variant = OutdoorVariant(args.ground or "blobs", args.height or 8.0, not args.no_cable)
+            raise CableflightError(
+                "simulate-events: --ground, --height, --motion and --no-cable apply to --scene outdoor only")
+        variant = OutdoorVariant(args.ground or "blobs", args.height or 8.0, not args.no_cable, args.motion or "cruise")
     spec = make_scene(args.scene, args.seed, variant)
     with _progress(total=100, unit="%", desc=f"simulating {args.scene}") as bar:
         last = [0]
@@ -113,7 +114,8 @@ def _check_sensor(recording: Recording, config: Config, source: Path) -> None:
                 raise InputFileError(f"{source}: event {axis} = {top} lies outside the config's [camera] sensor")
 
 
-def _attitude(path: Path | None) -> AttitudeTrack | None:
+def read_attitude(path: Path | None) -> AttitudeTrack | None:
+    """The attitude track of an attitude CSV (t_s, roll, pitch, yaw of B in W), None without one."""
     if path is None:
         return None
     cols = read_table(path, ("t_s", "roll_rad", "pitch_rad", "yaw_rad"))
@@ -126,7 +128,7 @@ def run_estimate(events_path: Path, config_path: Path, attitude_path: Path | Non
     config = load_config(config_path)
     recording = read_events(events_path)
     _check_sensor(recording, config, events_path)
-    track = _attitude(attitude_path)
+    track = read_attitude(attitude_path)
     truth = read_table(truth_path, TRUTH_HEADER) if truth_path is not None else None
     clock = StageClock()
     with _progress(total=int(recording.events.shape[0]), unit="ev", desc="estimating") as bar:

@@ -66,11 +66,14 @@ class WanderingFlight:
     vibration_hz: FloatArray  # (2,) roll and pitch
 
     @classmethod
-    def random(cls, rng: np.random.Generator, height_m: float, speed_m_s: float) -> WanderingFlight:
+    def random(cls, rng: np.random.Generator, height_m: float, speed_m_s: float,
+               periods_s: tuple[float, float] = (8.0, 16.0)) -> WanderingFlight:
         """Manoeuvres of about speed_m_s with periods of 8-16 s, away from the pendulum's own (4 s for
-        3.8 m), tilting less than about 10 deg as a transport flight does, so the load stays in view."""
+        3.8 m), tilting less than about 10 deg as a transport flight does, so the load stays in view.
+        Shorter periods at a higher speed are aggressive flight: 4-8 s at 1.5 m/s tilts 10-25 deg at
+        body rates of 20-40 deg/s (95th percentile, vibration included)."""
         k = 3
-        omega = rng.uniform(2 * np.pi / 16.0, 2 * np.pi / 8.0, size=k)
+        omega = rng.uniform(2 * np.pi / periods_s[1], 2 * np.pi / periods_s[0], size=k)
         amp = rng.normal(0.0, 1.0, size=(k, 3)) * (speed_m_s / omega[:, None]) / np.sqrt(k)
         amp[:, 2] *= 0.15  # multirotors hold height far better than they hold position
         return cls(

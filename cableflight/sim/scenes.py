@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 import numpy.typing as npt
@@ -25,10 +25,19 @@ from cableflight.sim.motion import HoverAt, VehicleMotion, WanderingFlight
 from cableflight.sim.pendulum import PendulumState, step_pendulum
 from cableflight.sim.render import CameraPose, GroundTexture, SceneRenderer
 
-__all__ = ["SCENES", "OutdoorVariant", "SceneSpec", "SimulatedScene", "make_scene", "simulate"]
+__all__ = ["MOTIONS", "SCENES", "OutdoorVariant", "SceneSpec", "SimulatedScene", "make_scene", "simulate"]
 
 FloatArray = npt.NDArray[np.float64]
 SceneName = Literal["indoor", "outdoor"]
+MotionKind = Literal["hover", "cruise", "aggressive"]
+MOTIONS: tuple[str, ...] = get_args(MotionKind)
+# Speed (m/s) and manoeuvre periods (s) of each kind of flight: a hover holds position within
+# centimetres, a transport flight cruises, an aggressive one reverses every few seconds.
+_FLIGHT: dict[str, tuple[float, tuple[float, float]]] = {
+    "hover": (0.05, (8.0, 16.0)),
+    "cruise": (1.2, (8.0, 16.0)),
+    "aggressive": (1.5, (4.0, 8.0)),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,6 +113,7 @@ class OutdoorVariant:
     ground: GroundKind = "blobs"
     height_m: float = 8.0
     cable_visible: bool = True
+    motion: MotionKind = "cruise"
 
 
 def _outdoor(rng: np.random.Generator, variant: OutdoorVariant = OutdoorVariant()) -> SceneSpec:
@@ -116,7 +126,7 @@ def _outdoor(rng: np.random.Generator, variant: OutdoorVariant = OutdoorVariant(
     return SceneSpec(
         name="outdoor",
         config=config,
-        motion=WanderingFlight.random(rng, height_m=variant.height_m, speed_m_s=1.2),
+        motion=WanderingFlight.random(rng, variant.height_m, *_FLIGHT[variant.motion]),
         ground=make_ground(variant.ground, rng, variant.height_m, config.camera.fx),
         ground_z_m=0.0,
         initial=_initial_state(rng, 8.0),

@@ -3,6 +3,8 @@
 Usage:
     python tools/bench/accuracy.py [--duration S] [--seeds 1 2 3] [--scenes indoor outdoor]
                                    [--cache DIR] [--no-append]
+    python tools/bench/accuracy.py --matrix [--cells PATTERN ...] [--seeds 101 102]
+                                   [--detectors pencil rules] [--cache DIR] [--no-append]
 
 Prints RMSE of each angle and rate and the detection rate per scene and seed (all valid estimates,
 warm-up included), and appends the table to docs/accuracy.md with the machine and the command.
@@ -11,6 +13,11 @@ Simulating a 4 s outdoor scene takes about 50 s; scoring it takes about 1 s. Wit
 scene is written there once as an ordinary recording (events.npz, truth.csv, attitude.csv, config.toml,
 what `cableflight simulate-events` writes) and read back from it on later runs, through the same path
 as `cableflight estimate`: comparing detector changes over 30 seeds then takes seconds, not half an hour.
+
+--matrix scores the scene matrix (matrix.py): ground x height x motion outdoors, the indoor rig, and
+scenes with no cable in view, each detector on the same recordings, every cell against its target.
+--cells picks cells by shell pattern (`fine-*-cruise`, `indoor`); the whole matrix is hours on two
+cores, so keep --cache. The table names the commit each row was scored at.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from matrix import CELLS, run_matrix
 from record import append_section
 
 from cableflight.commands import run_estimate
@@ -53,7 +61,13 @@ def main() -> int:
     parser.add_argument("--scenes", nargs="+", choices=("indoor", "outdoor"), default=["indoor", "outdoor"])
     parser.add_argument("--cache", type=Path, help="keep the simulated recordings here and reuse them")
     parser.add_argument("--no-append", action="store_true")
+    parser.add_argument("--matrix", action="store_true", help="score the scene matrix (see matrix.py)")
+    parser.add_argument("--cells", nargs="+", default=["*"], metavar="PATTERN",
+                        help=f"matrix cells by shell pattern, of: {', '.join(CELLS)}")
+    parser.add_argument("--detectors", nargs="+", choices=("pencil", "rules"), default=["pencil", "rules"])
     args = parser.parse_args()
+    if args.matrix:
+        return run_matrix(args.cells, args.seeds, args.detectors, args.duration, args.cache, not args.no_append)
     rows: list[tuple[str, Accuracy]] = []
     rates: list[str] = []
     with tempfile.TemporaryDirectory() as work:

@@ -2,6 +2,7 @@
 
 Usage:
     python tools/bench/estimator.py [--duration S] [--seed K] [--no-append]
+    python tools/bench/estimator.py --rates [0.2 1 2 3 5] [--duration S] [--seed K] [--no-append]
 
 Simulates an indoor and an outdoor scene, then runs the incremental estimator and the paper-faithful
 reference (everything rebuilt each window, KD-tree clustering, a fresh Bezier QP solved by OSQP every
@@ -10,6 +11,10 @@ same machine load, so their ratio means something on a shared machine. A third r
 events three times faster (a busier scene) for the sustained rate. Prints a markdown table and appends
 it to docs/benchmarks.md with the machine and the command. Pinned to one thread: the targets are for
 one core.
+
+--rates measures update time against event rate over fine ground (1/f texture to the pixel, the
+hard case): one fine-ground flight, its events thinned at random (or sped up, then thinned) to each
+rate, the pencil detector, the rules detector and the paper-faithful reference side by side.
 
 Each scene is measured in a fresh process, as the estimator runs in flight (its own worker process).
 Measured in the process that had just simulated the scene (300 MB of renders allocated and freed),
@@ -25,6 +30,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -41,7 +47,7 @@ from cableflight.estimation.offline import StageClock, iter_updates  # noqa: E40
 from cableflight.estimation.pipeline import CableEstimator  # noqa: E402
 from cableflight.estimation.reference import reference_estimator  # noqa: E402
 from cableflight.events.types import EventArray  # noqa: E402
-from cableflight.sim.scenes import SimulatedScene, make_scene, simulate  # noqa: E402
+from cableflight.sim.scenes import OutdoorVariant, SimulatedScene, make_scene, simulate  # noqa: E402
 
 # Updates run in alternating blocks this long (0.1 s of events): both estimators see the same machine
 # load, and each keeps its own data in the cache between its updates, as the estimator does in its own
@@ -58,39 +64,97 @@ def _speed_up(scene: SimulatedScene, factor: int) -> tuple[EventArray, np.ndarra
 
 
 def _measure(events: EventArray, t_us: np.ndarray, attitude: np.ndarray, config: Config,
-             same_process: bool) -> dict[str, dict[str, float]]:
+             same_process: bool, rules_too: bool = False) -> dict[str, dict[str, float]]:
     """_run over these events, in a fresh process unless same_process."""
     if same_process:
-        return _run(events, AttitudeTrack.from_samples(t_us, *attitude.T), config)
+        return _run(events, AttitudeTrack.from_samples(t_us, *attitude.T), config, rules_too)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "scene.npz"
         np.savez(path, events=events, t_us=t_us, attitude=attitude)
         with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
-            return pool.submit(_run_saved, str(path), config.model_dump_json()).result()
+            return pool.submit(_run_saved, str(path), config.model_dump_json(), rules_too).result()
 
 
-def _run_saved(path: str, config_json: str) -> dict[str, dict[str, float]]:
+def _run_saved(path: str, config_json: str, rules_too: bool) -> dict[str, dict[str, float]]:
     """_run over a scene saved by _measure (in the fresh process)."""
     data = np.load(path)
     track = AttitudeTrack.from_samples(data["t_us"], *data["attitude"].T)
-    return _run(data["events"], track, Config.model_validate_json(config_json))
+    return _run(data["events"], track, Config.model_validate_json(config_json), rules_too)
 
 
-def _run(events: EventArray, track: AttitudeTrack, config: object) -> dict[str, dict[str, float]]:
-    fast, ref = CableEstimator(config), reference_estimator(config)  # type: ignore[arg-type]
-    clocks = {"fast": StageClock(), "reference": StageClock()}
-    updates = list(iter_updates(events, fast.update_period_us))
+def _at_rate(scene: SimulatedScene, rate: float, rng: np.random.Generator) -> tuple[EventArray, np.ndarray]:
+    """The scene's events at about `rate` events/s: sped up by a whole factor if it has fewer, then
+    thinned at random."""
+    natural = scene.events.shape[0] / ((int(scene.t_us[-1]) - int(scene.t_us[0])) / 1e6)
+    factor = max(1, int(np.ceil(rate / natural)))
+    events, t_us = _speed_up(scene, factor) if factor > 1 else (scene.events, scene.t_us)
+    keep = rng.random(events.shape[0]) < rate / (natural * factor)
+    return events[keep], t_us
+
+
+def _rates_table(results: dict[float, dict[str, dict[str, float]]]) -> str:
+    head = (
+        "| events/s | pencil median / p99 (ms) | rules median / p99 (ms) | reference median / p99 (ms) | "
+        "reference / pencil | rules / pencil |\n|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for rate, r in results.items():
+        f, rules, ref = r["fast"], r["rules"], r["reference"]
+        rows.append(
+            f"| {f['events_per_s'] / 1e6:.2f} M (asked {rate / 1e6:g} M) | {f['median_us'] / 1e3:.3f} / "
+            f"{f['p99_us'] / 1e3:.3f} | {rules['median_us'] / 1e3:.3f} / {rules['p99_us'] / 1e3:.3f} | "
+            f"{ref['median_us'] / 1e3:.3f} / {ref['p99_us'] / 1e3:.3f} | {ref['median_us'] / f['median_us']:.1f}x | "
+            f"{rules['median_us'] / f['median_us']:.1f}x |"
+        )
+    return head + "\n".join(rows) + "\n"
+
+
+def _rates(args: argparse.Namespace) -> int:
+    """Update time against event rate over fine ground (see the module's docstring)."""
+    spec = make_scene("outdoor", args.seed, OutdoorVariant(ground="fine"))
+    pencil = spec.config.estimator.model_copy(update={"detector": "pencil"})
+    spec = dataclasses.replace(spec, config=spec.config.model_copy(update={"estimator": pencil}))
+    scene = simulate(spec, args.duration, args.seed)
+    rng = np.random.default_rng(args.seed)
+    results = {}
+    for rate in args.rates:
+        events, t_us = _at_rate(scene, rate * 1e6, rng)
+        results[rate * 1e6] = _measure(events, t_us, scene.attitude, scene.config, args.same_process, rules_too=True)
+    table = _rates_table(results)
+    print(table)
+    if not args.no_append:
+        append_section("benchmarks.md", "Estimator against event rate, fine ground",
+                       "One thread; updates every 5 ms; the three in alternating blocks of 20 updates, a fresh "
+                       f"process per rate; outdoor seed {args.seed}, ground 'fine', {args.duration:g} s.", table)
+    return 0
+
+
+def _estimators(config: Config, rules_too: bool) -> dict[str, object]:
+    """The estimator as configured, the reference, and with rules_too the rules detector as well."""
+    out: dict[str, object] = {"fast": CableEstimator(config), "reference": reference_estimator(config)}
+    if rules_too:
+        rules = config.model_copy(update={"estimator": config.estimator.model_copy(update={"detector": "rules"})})
+        out["rules"] = CableEstimator(rules)
+    return out
+
+
+def _run(events: EventArray, track: AttitudeTrack, config: Config, rules_too: bool = False
+         ) -> dict[str, dict[str, float]]:
+    estimators = _estimators(config, rules_too)
+    clocks = {name: StageClock() for name in estimators}
+    updates = list(iter_updates(events, CableEstimator(config).update_period_us))
     for lo in range(0, len(updates), BLOCK):
-        for name, est in (("fast", fast), ("reference", ref)):
+        for name, est in estimators.items():
             for t_now, batch in updates[lo : lo + BLOCK]:
                 clocks[name].start()
-                est.update(batch, t_now, track, clocks[name])
+                est.update(batch, t_now, track, clocks[name])  # type: ignore[attr-defined]
                 clocks[name].stop()
     span_s = (int(events["t"][-1]) - int(events["t"][0])) / 1e6
     out: dict[str, dict[str, float]] = {}
     for name, clock in clocks.items():
         total = np.asarray(clock.samples["total"])
-        cloud = sum(np.asarray(clock.samples[s]) for s in ("window", "polarity_filter", "clustering", "line_fit"))
+        stages = [s for s in ("window", "polarity_filter", "clustering", "line_fit") if s in clock.samples]
+        cloud = sum(np.asarray(clock.samples[s]) for s in stages)
         bezier = np.asarray(clock.samples.get("bezier", [np.nan]))
         out[name] = {
             "median_us": float(np.median(total)),
@@ -129,7 +193,12 @@ def main() -> int:
     parser.add_argument("--no-append", action="store_true", help="print only, do not touch docs/benchmarks.md")
     parser.add_argument("--same-process", action="store_true",
                         help="measure in the process that simulated the scenes, not a fresh one")
+    parser.add_argument("--rates", type=float, nargs="*", metavar="MEV_S",
+                        help="update time against event rate over fine ground (default 0.2 1 2 3 5 Mev/s)")
     args = parser.parse_args()
+    if args.rates is not None:
+        args.rates = args.rates or [0.2, 1.0, 2.0, 3.0, 5.0]
+        return _rates(args)
     results: dict[str, dict[str, dict[str, float]]] = {}
     for name in ("indoor", "outdoor"):
         scene = simulate(make_scene(name, args.seed), args.duration, args.seed)

@@ -1,0 +1,158 @@
+"""The scene matrix: every kind of ground under the camera, at three heights and three ways of flying,
+the indoor rig, and flights with no cable in view, each scored with each detector on the same recordings.
+
+Cells are named `GROUND-HEIGHTm-MOTION` (plain, blobs, fine, lines x 3, 6, 12 m x hover, cruise,
+aggressive), `indoor`, and `nocable-GROUND` (the 8 m cruise, nothing hanging). Targets (issue 27): up to
+3 Mev/s each angle <= 2.0 deg RMSE and detection >= 97 %; 3-5 Mev/s <= 3.0 deg and >= 95 %; indoor
+<= 1.0 deg and >= 99 %; no cable: under 1 % of updates detected.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from record import ROOT, append_section
+
+from cableflight.commands import read_attitude
+from cableflight.config import Config, load_config
+from cableflight.estimation.offline import estimate_recording
+from cableflight.estimation.report import TRUTH_HEADER, Accuracy, accuracy
+from cableflight.events.formats import read_events
+from cableflight.sim.recording import write_recording
+from cableflight.sim.scenes import OutdoorVariant, SceneSpec, make_scene, simulate
+from cableflight.tables import read_table
+
+GROUND_KINDS = ("plain", "blobs", "fine", "lines")
+HEIGHTS_M = (3, 6, 12)
+MOTION_KINDS = ("hover", "cruise", "aggressive")
+CELLS: tuple[str, ...] = (
+    *(f"{g}-{h}m-{m}" for g in GROUND_KINDS for h in HEIGHTS_M for m in MOTION_KINDS),
+    "indoor",
+    "nocable-fine",
+    "nocable-blobs",
+)
+
+
+def scene_of(cell: str, seed: int) -> SceneSpec:
+    """The scene a cell names, drawn from a seed."""
+    if cell == "indoor":
+        return make_scene("indoor", seed)
+    if cell.startswith("nocable-"):
+        return make_scene("outdoor", seed, OutdoorVariant(cell.removeprefix("nocable-"), 8.0, False))  # type: ignore[arg-type]
+    ground, height, motion = cell.split("-")
+    return make_scene("outdoor", seed, OutdoorVariant(ground, float(height.removesuffix("m")), True, motion))  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True, slots=True)
+class CellScore:
+    """One cell, one detector: the mean over its seeds."""
+
+    cell: str
+    detector: str
+    phi_deg: float
+    theta_deg: float
+    phi_dot_deg_s: float
+    theta_dot_deg_s: float
+    detected: float
+    events_per_s: float
+    seeds: int
+
+    def meets_target(self) -> bool:
+        """Whether the cell is within issue 27's target for its kind."""
+        if self.cell.startswith("nocable"):
+            return self.detected < 0.01
+        if self.cell == "indoor":
+            return max(self.phi_deg, self.theta_deg) <= 1.0 and self.detected >= 0.99
+        if self.events_per_s <= 3e6:
+            return max(self.phi_deg, self.theta_deg) <= 2.0 and self.detected >= 0.97
+        return max(self.phi_deg, self.theta_deg) <= 3.0 and self.detected >= 0.95
+
+
+def _recording(cell: str, seed: int, duration_s: float, root: Path) -> Path:
+    out = root / f"{cell}-seed{seed}-{duration_s:g}s"
+    if not (out / "config.toml").exists():  # config.toml is written last: an interrupted run is redone
+        write_recording(simulate(scene_of(cell, seed), duration_s, seed), out)
+    return out
+
+
+def _score(out: Path, detector: str) -> tuple[Accuracy, float]:
+    config = load_config(out / "config.toml")
+    config = Config.model_validate(
+        config.model_dump() | {"estimator": config.estimator.model_dump() | {"detector": detector}})
+    recording = read_events(out / "events.npz")
+    table = estimate_recording(recording.events, config, read_attitude(out / "attitude.csv"))
+    score = accuracy(table, read_table(out / "truth.csv", TRUTH_HEADER))
+    t = recording.events["t"]
+    rate = t.shape[0] / max(float(t[-1] - t[0]) / 1e6, 1e-9) if t.shape[0] else 0.0
+    return score, rate
+
+
+def _mean(values: list[float]) -> float:
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.mean(finite)) if finite else float("nan")
+
+
+def score_cell(cell: str, seeds: list[int], detector: str, duration_s: float, root: Path) -> CellScore:
+    """A cell's mean scores over its seeds (RMSE over valid estimates; NaN where there were none)."""
+    scores = [_score(_recording(cell, seed, duration_s, root), detector) for seed in seeds]
+    acc = [a for a, _ in scores]
+    return CellScore(
+        cell, detector, _mean([a.rmse_phi_L_deg for a in acc]), _mean([a.rmse_theta_L_deg for a in acc]),
+        _mean([a.rmse_phi_L_dot_deg_s for a in acc]), _mean([a.rmse_theta_L_dot_deg_s for a in acc]),
+        _mean([a.detection_rate for a in acc]), _mean([r for _, r in scores]), len(seeds),
+    )
+
+
+def format_matrix(rows: list[CellScore], commit: str) -> str:
+    """The table: one row per cell and detector, the target's verdict and the commit it was scored at."""
+    lines = [
+        "| cell | detector | phi_L | theta_L | phi_L rate | theta_L rate | detected | Mev/s | target | commit |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r.cell} | {r.detector} | {r.phi_deg:.2f} | {r.theta_deg:.2f} | {r.phi_dot_deg_s:.1f} | "
+            f"{r.theta_dot_deg_s:.1f} | {100 * r.detected:.1f} % | {r.events_per_s / 1e6:.2f} | "
+            f"{'met' if r.meets_target() else 'NOT met'} | {commit} |"
+        )
+    return "\n".join(lines)
+
+
+def _commit() -> str:
+    try:
+        out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "cableflight"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return out + ("+changes" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def run_matrix(patterns: list[str], seeds: list[int], detectors: list[str], duration_s: float,
+               cache: Path | None, append: bool) -> int:
+    """Score the cells matching the patterns; print the table and append it to docs/accuracy.md."""
+    cells = [c for c in CELLS if any(fnmatch.fnmatchcase(c, p) for p in patterns)]
+    if not cells:
+        raise SystemExit(f"no cell matches {' '.join(patterns)}; cells: {', '.join(CELLS)}")
+    rows: list[CellScore] = []
+    with tempfile.TemporaryDirectory() as work:
+        root = cache if cache is not None else Path(work)
+        for cell in cells:
+            for detector in detectors:
+                rows.append(score_cell(cell, seeds, detector, duration_s, root))
+                print(format_matrix(rows[-1:], "").splitlines()[-1], flush=True)
+    commit = _commit()
+    text = format_matrix(rows, commit)
+    print(text)
+    if append:
+        met = sum(r.meets_target() for r in rows if r.detector == detectors[0])
+        preamble = (f"Scene matrix, {duration_s:g} s per scene, seeds {' '.join(map(str, seeds))}, at {commit}: "
+                    f"{met} of {len(cells)} cells within target with the {detectors[0]} detector.")
+        append_section("accuracy.md", "Scene matrix", preamble, text + "\n")
+    return 0
