@@ -204,7 +204,7 @@ class RayDetector:
         sigmas = _stands_out(running, ray, score, settings.background_rays, 1.0)
         if predicted_uv is None and sigmas < settings.min_sigmas:
             return None  # acquiring: the best of all rays must stand out from the rest
-        return _detection(window, ev, ray, cell, sigmas, settings)
+        return _detection(window, ev, ray, cell, sigmas, settings, acquiring=predicted_uv is None)
     def events_near(self, window: PencilWindow, uv: tuple[float, float]) -> float:
         """All events in the bins about the ray through uv within the gate of it along the ray: what a
         cable hanging still there would leave (noise alone)."""
@@ -234,7 +234,7 @@ END_CELLS = 10
 
 
 def _detection(window: PencilWindow, ev: _Evidence, ray: int, cell: int, sigmas: float,
-               settings: RaySettings) -> RayDetection | None:
+               settings: RaySettings, acquiring: bool) -> RayDetection | None:
     pencil, grid = window.pencil, ev.grid
     lo, hi = max(ray - 1, 0), min(ray + 2, pencil.rays)
     near_end = slice(max(cell - END_CELLS, 0), cell + 1)
@@ -258,6 +258,6 @@ def _detection(window: PencilWindow, ev: _Evidence, ray: int, cell: int, sigmas:
     t_us = epoch + round(float(window.time_grid()[lo:hi, last].sum()) / n) if n > 0 else window.newest_us
     support = int(ev.above[ray, : cell + 1].sum())
     seen = int((pencil.area[ray, : cell + 1] > 0).sum())
-    if support * pencil.cell_px < settings.min_length_px or support < settings.min_support * seen:
-        return None  # not a cable hanging into view: too short, or not continuous from the border
+    if support * pencil.cell_px < settings.min_length_px or (acquiring and support < settings.min_support * seen):
+        return None  # not a cable hanging into view: too short, or (acquiring) not continuous from the border
     return RayDetection(pencil.line(coord), (u, v), s_end, int(t_us), support, total, sigmas)
