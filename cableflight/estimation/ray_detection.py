@@ -70,7 +70,9 @@ class _Evidence:
     density: FloatArray  # the ground's events per pixel about each ray and cell (rays, cells)
     running: FloatArray  # each ray's evidence summed from its start (rays, cells)
     above: npt.NDArray[np.bool_]  # cells whose band beats the allowance
-    dispersion: float  # the counts' variance over their mean, across the image
+    dispersion: float  # the counts' variance over their mean, across the rays scored
+    area: FloatArray  # pixels per cell (rays, cells)
+    first: int  # the pencil's ray bin of row 0 (the rays scored may be the gate's only)
 
 
 def _band_sums(values_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np.intp]) -> FloatArray:
@@ -97,30 +99,32 @@ class _Bands:
     inside: npt.NDArray[np.bool_]
 
 
-def _bands(pencil: Pencil, k: int) -> _Bands:
-    half, rays, cells = pencil.half_width, pencil.rays, pencil.cells
+def _bands(area: FloatArray, half: npt.NDArray[np.int64], k: int) -> _Bands:
+    """The bands of a block of the pencil's rays (area and half_width rows)."""
+    rays, cells = area.shape
     b = np.arange(rays)[:, None]
     column = np.arange(cells)[None, :]
 
     def flat(bins: npt.NDArray[np.int64]) -> npt.NDArray[np.intp]:
-        return (np.clip(bins, 0, rays) * cells + column).astype(np.intp)
+        index: npt.NDArray[np.intp] = (np.clip(bins, 0, rays) * cells + column).astype(np.intp)
+        return index
 
     # The ground about bin b: k bins each side beyond the cable's reach (half) from it.
     near_lo, near_hi = flat(b - half), flat(b + half + 1)
     far_lo, far_hi = flat(b - half - k), flat(b + half + 1 + k)
-    area_cs = np.vstack([np.zeros((1, cells)), np.cumsum(pencil.area, axis=0)])
+    area_cs = np.vstack([np.zeros((1, cells)), np.cumsum(area, axis=0)])
     left_area = np.maximum(_band_sums(area_cs, far_lo, near_lo), 1.0)
     right_area = np.maximum(_band_sums(area_cs, near_hi, far_hi), 1.0)
     return _Bands(near_lo, near_hi, far_lo, far_hi, left_area, right_area, far_lo < near_lo, near_hi < far_hi,
-                  pencil.area > 0)
+                  area > 0)
 
 
-def _standing_out(pencil: Pencil, bands: _Bands, grid: FloatArray, noise_sigmas: float
+def _standing_out(area: FloatArray, bands: _Bands, grid: FloatArray, noise_sigmas: float
                   ) -> tuple[FloatArray, FloatArray, float]:
     """Per bin and cell, the band's summed standing out from the ground (in units of its variance,
     capped, less its mean under the ground alone, less noise_sigmas of its spread), the ground's
     density about it, and the image's dispersion."""
-    area, inside = pencil.area, bands.inside
+    inside = bands.inside
     zero = np.zeros((1, grid.shape[1]))
     grid_cs = np.vstack([zero, np.cumsum(grid, axis=0)])
     left = _band_sums(grid_cs, bands.far_lo, bands.near_lo) / bands.left_area
@@ -154,10 +158,11 @@ def _standing_out(pencil: Pencil, bands: _Bands, grid: FloatArray, noise_sigmas:
     return cable, density, dispersion
 
 
-def _evidence(pencil: Pencil, bands: _Bands, grid: FloatArray, settings: RaySettings) -> _Evidence:
-    band, density, dispersion = _standing_out(pencil, bands, grid, settings.noise_sigmas)
+def _evidence(area: FloatArray, bands: _Bands, grid: FloatArray, settings: RaySettings, first: int = 0
+              ) -> _Evidence:
+    band, density, dispersion = _standing_out(area, bands, grid, settings.noise_sigmas)
     evidence = np.where(bands.inside, band, 0.0)
-    return _Evidence(grid, density, np.cumsum(evidence, axis=1), evidence > 0.0, dispersion)
+    return _Evidence(grid, density, np.cumsum(evidence, axis=1), evidence > 0.0, dispersion, area, first)
 
 
 def _allowance(null_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np.intp]) -> FloatArray:
@@ -167,36 +172,49 @@ def _allowance(null_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np
     return out
 
 
-def _gate(pencil: Pencil, shape: tuple[int, int], predicted_uv: tuple[float, float], gate_px: float
-          ) -> npt.NDArray[np.bool_]:
-    """The bins and cells whose centre lies within gate_px of the predicted end."""
+def _gate(pencil: Pencil, shape: tuple[int, int], predicted_uv: tuple[float, float], gate_px: float,
+          first: int = 0) -> npt.NDArray[np.bool_]:
+    """The bins (from `first`) and cells whose centre lies within gate_px of the predicted end."""
     ray_p, s_p = pencil.coordinates(*predicted_uv)
-    ray = pencil.ray_lo + (np.arange(shape[0]) + 0.5) * pencil.step
+    ray = pencil.ray_lo + (first + np.arange(shape[0]) + 0.5) * pencil.step
     s = pencil.s_lo + (np.arange(shape[1]) + 0.5) * pencil.cell_px
     across = (ray - ray_p) * (1.0 if pencil.at_infinity else abs(s_p))
     return np.asarray((across[:, None] ** 2 + (s[None, :] - s_p) ** 2) <= gate_px * gate_px)
 
 
+# Gated blocks of rays whose bands are kept (the gate moves slowly: the same few blocks recur).
+BLOCKS_KEPT = 256
+
+
 class RayDetector:
-    """find_cable over one pencil: its bands worked out once."""
+    """find_cable over one pencil: its bands worked out once, and for the gate's blocks of rays."""
 
     def __init__(self, pencil: Pencil, settings: RaySettings) -> None:
         self.pencil = pencil
         self.settings = settings
-        self._bands = _bands(pencil, settings.background_rays)
+        self._bands = _bands(pencil.area, pencil.half_width, settings.background_rays)
+        self._blocks: dict[tuple[int, int], _Bands] = {}
+        self._reach = int(pencil.half_width.max()) + settings.background_rays + 1
 
     def find(self, window: PencilWindow, predicted_uv: tuple[float, float] | None,
              gate_px: float | None = None) -> RayDetection | None:
         """The cable in this window, or None; predicted_uv is where the track expects the load (undistorted),
-        within gate_px (the settings' gate by default)."""
+        within gate_px (the settings' gate by default). Tracking, only the rays the gate spans are scored
+        (and the ground beside them): a third of the pencil or less."""
         pencil, settings = self.pencil, self.settings
         grid = window.grid()
         if pencil.rays < 2 or not bool(grid.any()):
             return None
-        ev = _evidence(pencil, self._bands, grid, settings)
+        gate = gate_px or settings.gate_px
+        first, last = 0, pencil.rays
+        bands = self._bands
+        if predicted_uv is not None:
+            first, last = self._block(predicted_uv, gate)
+            bands = self._block_bands(first, last)
+        ev = _evidence(pencil.area[first:last], bands, grid[first:last], settings, first)
         running = ev.running
         candidates = running if predicted_uv is None else np.where(
-            _gate(pencil, running.shape, predicted_uv, gate_px or settings.gate_px), running, -np.inf)
+            _gate(pencil, running.shape, predicted_uv, gate, first), running, -np.inf)
         ray, cell = divmod(int(np.argmax(candidates)), running.shape[1])
         score = float(candidates[ray, cell])
         if not score > 0.0:
@@ -205,6 +223,27 @@ class RayDetector:
         if predicted_uv is None and sigmas < settings.min_sigmas:
             return None  # acquiring: the best of all rays must stand out from the rest
         return _detection(window, ev, ray, cell, sigmas, settings, acquiring=predicted_uv is None)
+
+    def _block(self, predicted_uv: tuple[float, float], gate_px: float) -> tuple[int, int]:
+        """The rays the gate spans, with the ground beside them."""
+        pencil = self.pencil
+        ray_p, s_p = pencil.coordinates(*predicted_uv)
+        spread = gate_px / max(pencil.px_per_ray(s_p), 1e-9)
+        centre = (ray_p - pencil.ray_lo) / pencil.step
+        lo = max(int(np.floor(centre - spread)) - self._reach, 0)
+        hi = min(int(np.ceil(centre + spread)) + self._reach + 1, pencil.rays)
+        return lo, max(hi, lo + 1)
+
+    def _block_bands(self, first: int, last: int) -> _Bands:
+        key = (first, last)
+        bands = self._blocks.get(key)
+        if bands is None:
+            if len(self._blocks) >= BLOCKS_KEPT:
+                self._blocks.clear()
+            bands = self._blocks[key] = _bands(self.pencil.area[first:last], self.pencil.half_width[first:last],
+                                               self.settings.background_rays)
+        return bands
+
     def events_near(self, window: PencilWindow, uv: tuple[float, float]) -> float:
         """All events in the bins about the ray through uv within the gate of it along the ray: what a
         cable hanging still there would leave (noise alone)."""
@@ -235,14 +274,15 @@ END_CELLS = 10
 
 def _detection(window: PencilWindow, ev: _Evidence, ray: int, cell: int, sigmas: float,
                settings: RaySettings, acquiring: bool) -> RayDetection | None:
-    pencil, grid = window.pencil, ev.grid
-    lo, hi = max(ray - 1, 0), min(ray + 2, pencil.rays)
+    """The detection on row `ray` of the rays scored (the pencil's ray bin ev.first + ray), ending at `cell`."""
+    pencil, grid, area = window.pencil, ev.grid, ev.area
+    lo, hi = max(ray - 1, 0), min(ray + 2, grid.shape[0])
     near_end = slice(max(cell - END_CELLS, 0), cell + 1)
-    excess = np.maximum(grid[lo:hi, near_end] - ev.density[lo:hi, near_end] * pencil.area[lo:hi, near_end], 0.0)
+    excess = np.maximum(grid[lo:hi, near_end] - ev.density[lo:hi, near_end] * area[lo:hi, near_end], 0.0)
     weight = excess.sum(axis=1)
     total = float(weight.sum())
     bin_coord = float((np.arange(lo, hi) + 0.5) @ weight) / total if total > 0 else ray + 0.5
-    coord = pencil.ray_lo + bin_coord * pencil.step
+    coord = pencil.ray_lo + (ev.first + bin_coord) * pencil.step
     s_end = pencil.s_lo + (cell + 0.5) * pencil.cell_px
     u, v = pencil.point(coord, s_end)
     cam = pencil.camera
@@ -250,14 +290,15 @@ def _detection(window: PencilWindow, ev: _Evidence, ray: int, cell: int, sigmas:
     margin = settings.edge_margin_px
     if not (margin <= float(du) <= cam.width - 1 - margin and margin <= float(dv) <= cam.height - 1 - margin):
         return None  # the run reaches the border: a line across the ground, or the load leaving the view
-    if pencil.area[ray, cell + 1 :].sum() <= 0.0:
+    if area[ray, cell + 1 :].sum() <= 0.0:
         return None  # nothing of the image lies beyond the end along the ray: the end is the border
     last = slice(max(cell - 1, 0), cell + 1)
     n = float(grid[lo:hi, last].sum())
     epoch = window.epoch_us or 0
-    t_us = epoch + round(float(window.time_grid()[lo:hi, last].sum()) / n) if n > 0 else window.newest_us
+    times = window.time_grid()[ev.first + lo : ev.first + hi, last]
+    t_us = epoch + round(float(times.sum()) / n) if n > 0 else window.newest_us
     support = int(ev.above[ray, : cell + 1].sum())
-    seen = int((pencil.area[ray, : cell + 1] > 0).sum())
+    seen = int((area[ray, : cell + 1] > 0).sum())
     if support * pencil.cell_px < settings.min_length_px or (acquiring and support < settings.min_support * seen):
         return None  # not a cable hanging into view: too short, or (acquiring) not continuous from the border
     return RayDetection(pencil.line(coord), (u, v), s_end, int(t_us), support, total, sigmas)

@@ -85,9 +85,12 @@ def _recording(scene: str, duration_s: float, seed: int) -> Path:
     return out
 
 
-def _config(recording: Path, state_dir: Path) -> Config:
-    """The dry run's vehicle and NMPC, the recording's camera, mount, cable and estimator, replayed."""
+def _config(recording: Path, state_dir: Path, detector: str | None = None) -> Config:
+    """The dry run's vehicle and NMPC, the recording's camera, mount, cable and estimator (its detector
+    swapped when given), replayed."""
     scene, base = load_config(recording / "config.toml"), dry_run_config()
+    if detector is not None:
+        scene = scene.model_copy(update={"estimator": scene.estimator.model_copy(update={"detector": detector})})
     events = next(recording.glob("events.*"))
     daemon = base.daemon.model_copy(update={"source": "replay", "replay_file": str(events), "state_dir": str(state_dir),
                                             "nmpc_deadline_ms": 40.0})
@@ -143,11 +146,12 @@ async def _measure(daemon: Daemon, window_s: float) -> tuple[float, float, float
     return t0, t1, cpu1 - cpu0, wcpu1 - wcpu0, (ev1 - ev0) / (t1 - t0)
 
 
-def run_scene(scene: str, recording: Path, window_s: float, keep: Path | None = None) -> SceneResult:
+def run_scene(scene: str, recording: Path, window_s: float, keep: Path | None = None,
+              detector: str | None = None) -> SceneResult:
     with tempfile.TemporaryDirectory() as tmp:
         state = keep / scene if keep else Path(tmp)
         state.mkdir(parents=True, exist_ok=True)
-        config = _config(recording, state)
+        config = _config(recording, state, detector)
         standalone = standalone_step_ms(config)
         config_file = state / "config.toml"
         config_file.write_text(config_toml(config), encoding="utf-8")
@@ -210,11 +214,12 @@ def main() -> int:
     parser.add_argument("--scenes", default="indoor,outdoor", help="comma-separated (default both)")
     parser.add_argument("--keep", type=Path, metavar="DIR", help="keep each scene's flight log under DIR/<scene>")
     parser.add_argument("--no-append", action="store_true", help="print only, do not touch docs/benchmarks.md")
+    parser.add_argument("--detector", choices=("pencil", "rules"), help="the estimator's detector (the config's)")
     args = parser.parse_args()
     results = []
     for scene in args.scenes.split(","):
         recording = _recording(scene, args.duration, args.seed)
-        results.append(run_scene(scene, recording, args.duration, args.keep))
+        results.append(run_scene(scene, recording, args.duration, args.keep, args.detector))
         print(f"{scene}: {len(results[-1].e2e_ms)} targets timed", flush=True)
     table = _table(results)
     print(table)
@@ -222,7 +227,8 @@ def main() -> int:
         append_section("benchmarks.md", "End-to-end latency, newest event to SET_ATTITUDE_TARGET",
                        "Targets: p99 <= 10 ms, p50 <= 5 ms, >= 95 targets/s, the daemon (main + estimator) "
                        "<= 0.8 cores at 1.4 Mev/s, the step within 1.5x of the standalone NMPC. The "
-                       "simulated vehicle runs beside it on the same cores.", table)
+                       "simulated vehicle runs beside it on the same cores. Detector: "
+                       f"{args.detector or 'the config default'}.", table)
     return 0
 
 
