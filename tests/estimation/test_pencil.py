@@ -75,6 +75,18 @@ def _fly(window: PencilWindow, updates: int, make: Callable[[], tuple[np.ndarray
         window.advance(_events(x, y, t0 + k * PERIOD_US, rng), t0 + (k + 1) * PERIOD_US)
 
 
+def _ground_and_cable(rng: np.random.Generator, pencil: Pencil, rate_per_s: float, load: tuple[float, float],
+                      n: int, to_border: bool = True) -> Callable[[], tuple[np.ndarray, np.ndarray]]:
+    """Each update's events: ground at rate_per_s and n of one cable (or, to_border=False, a line)."""
+
+    def make() -> tuple[np.ndarray, np.ndarray]:
+        gx, gy = _ground(rng, rate_per_s)
+        cx, cy = _cable(rng, pencil.a, load, n, to_border)
+        return np.concatenate([gx, cx]), np.concatenate([gy, cy])
+
+    return make
+
+
 @pytest.fixture
 def config() -> Config:
     return Config()
@@ -87,12 +99,7 @@ def test_finds_the_cable_over_ground_busier_than_it(config: Config) -> None:
     window = PencilWindow(pencil, WINDOW_US)
     load = (190.0, 140.0)
 
-    def make() -> tuple[np.ndarray, np.ndarray]:
-        gx, gy = _ground(rng, 4e6)
-        cx, cy = _cable(rng, pencil.a, load, 1300)
-        return np.concatenate([gx, cx]), np.concatenate([gy, cy])
-
-    _fly(window, 5, make, rng)
+    _fly(window, 5, _ground_and_cable(rng, pencil, 4e6, load, 1300), rng)
     found = find_cable(window, None, _settings(config))
     assert found is not None
     assert np.hypot(found.end_uv[0] - load[0], found.end_uv[1] - load[1]) <= 1.5 * config.estimator.ray_cell_px
@@ -144,12 +151,7 @@ def test_a_line_on_the_ground_through_a_is_no_cable(config: Config) -> None:
     pencil = _pencil(config)
     window = PencilWindow(pencil, WINDOW_US)
 
-    def make() -> tuple[np.ndarray, np.ndarray]:
-        gx, gy = _ground(rng, 1e6)
-        lx, ly = _cable(rng, pencil.a, (200.0, 130.0), 1500, to_border=False)
-        return np.concatenate([gx, lx]), np.concatenate([gy, ly])
-
-    _fly(window, 5, make, rng)
+    _fly(window, 5, _ground_and_cable(rng, pencil, 1e6, (200.0, 130.0), 1500, to_border=False), rng)
     assert find_cable(window, None, _settings(config)) is None
 
 
@@ -159,12 +161,7 @@ def test_the_load_leaving_the_image_is_no_detection(config: Config) -> None:
     pencil = _pencil(config)
     window = PencilWindow(pencil, WINDOW_US)
 
-    def make() -> tuple[np.ndarray, np.ndarray]:
-        gx, gy = _ground(rng, 5e5)
-        cx, cy = _cable(rng, pencil.a, (185.0, -15.0), 2000)
-        return np.concatenate([gx, cx]), np.concatenate([gy, cy])
-
-    _fly(window, 5, make, rng)
+    _fly(window, 5, _ground_and_cable(rng, pencil, 5e5, (185.0, -15.0), 2000), rng)
     assert find_cable(window, None, _settings(config)) is None
 
 
