@@ -2,7 +2,11 @@
 that used it leaving for the autopilot, at indoor and outdoor event rates, and the daemon's CPU.
 
 Usage:
-    python tools/bench/latency.py [--duration S] [--seed K] [--no-append]
+    python tools/bench/latency.py [--duration S] [--seed K] [--scenes indoor,outdoor,fine]
+                                  [--detector pencil|rules] [--no-append]
+
+Scenes: indoor (0.16 Mev/s), outdoor over blob ground (1.4 Mev/s), fine (the outdoor flight at 12 m over
+ground textured to the pixel, thinned to 3 Mev/s).
 
 For each scene a simulated recording (made once, cached under $CABLEFLIGHT_CACHE/bench) is replayed in real
 time as the daemon's event source (standing in for the USB reader), while the real daemon (estimator worker
@@ -45,6 +49,7 @@ from cableflight.control.compiled import default_cache_dir  # noqa: E402
 from cableflight.control.loop import ControlLoop  # noqa: E402
 from cableflight.control.nmpc import make_nmpc  # noqa: E402
 from cableflight.control.ocp import spec_from_config  # noqa: E402
+from cableflight.events.formats import read_events, write_events  # noqa: E402
 from cableflight.flightlog import read_flight_log  # noqa: E402
 from cableflight.mission.states import Action, FlightState  # noqa: E402
 from cableflight.runtime.sources import ReplayFeed  # noqa: E402
@@ -76,13 +81,36 @@ class SceneResult:
     standalone_ms: np.ndarray  # the same NMPC stepped alone in this process just before the scene
 
 
+# "fine": the outdoor flight at 12 m over ground textured to the pixel, thinned to this rate (issue 27's
+# end-to-end case: the hard ground at 3 Mev/s).
+FINE_RATE_EV_S = 3e6
+
+
 def _recording(scene: str, duration_s: float, seed: int) -> Path:
     out = default_cache_dir() / "bench" / f"{scene}-{duration_s:g}s-seed{seed}"
     if not (out / "config.toml").exists():
         print(f"simulating the {scene} recording once ({duration_s:g} s) into {out} ...", flush=True)
-        subprocess.run([sys.executable, "-m", "cableflight", "--log-level", "warning", "simulate-events", "--scene",
-                        scene, "--duration", str(duration_s), "--seed", str(seed), "--out", str(out)], check=True)
+        fine = ["--scene", "outdoor", "--ground", "fine", "--height", "12"]
+        variant = fine if scene == "fine" else ["--scene", scene]
+        subprocess.run([sys.executable, "-m", "cableflight", "--log-level", "warning", "simulate-events", *variant,
+                        "--duration", str(duration_s), "--seed", str(seed), "--out", str(out)], check=True)
+        if scene == "fine":
+            _thin(out / "events.npz", FINE_RATE_EV_S, seed)
     return out
+
+
+def _thin(path: Path, rate_ev_s: float, seed: int) -> None:
+    """Keep events at random so that about rate_ev_s remain (config.toml is rewritten last, as a mark)."""
+    recording = read_events(path)
+    events = recording.events
+    span_s = max((int(events["t"][-1]) - int(events["t"][0])) / 1e6, 1e-9)
+    keep = np.random.default_rng(seed).random(events.shape[0]) < rate_ev_s * span_s / max(events.shape[0], 1)
+    config = path.with_name("config.toml")
+    text = config.read_text(encoding="utf-8")
+    config.unlink()
+    width, height = recording.width or 346, recording.height or 260  # what the simulator wrote it with
+    write_events(path, events[keep], width, height)
+    config.write_text(text, encoding="utf-8")
 
 
 def _config(recording: Path, state_dir: Path, detector: str | None = None) -> Config:
@@ -211,7 +239,8 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=16.0, help="recording length, s (the window is what "
                         "remains once the daemon streams)")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--scenes", default="indoor,outdoor", help="comma-separated (default both)")
+    parser.add_argument("--scenes", default="indoor,outdoor",
+                        help="comma-separated, of indoor, outdoor and fine (default indoor,outdoor)")
     parser.add_argument("--keep", type=Path, metavar="DIR", help="keep each scene's flight log under DIR/<scene>")
     parser.add_argument("--no-append", action="store_true", help="print only, do not touch docs/benchmarks.md")
     parser.add_argument("--detector", choices=("pencil", "rules"), help="the estimator's detector (the config's)")
