@@ -104,8 +104,8 @@ class EstimatorConfig(_Section):
     ray_cell_px: float = Field(default=3.0, gt=0.0, le=64.0)
     # The ground under a ray is judged from this many ray bins on each side of it (past its neighbours).
     ray_background_bins: int = Field(default=8, ge=2, le=64)
-    # A cell supports the cable when its events beat the ground's by this many sigmas of their noise; a
-    # ray is the cable when its score beats the other rays' by ray_min_sigmas (robust spread).
+    # A cell supports the cable when its events beat the ground's by this many sigmas of their noise;
+    # acquiring, a ray is the cable when its score beats the other rays' by ray_min_sigmas.
     ray_noise_sigmas: float = Field(default=1.0, ge=0.0)
     ray_min_sigmas: float = Field(default=5.0, ge=0.0)
     # The cable is seen along at least this many pixels of its ray, and in this share of its ray's cells

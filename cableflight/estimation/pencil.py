@@ -145,14 +145,8 @@ class Pencil:
 
     def point(self, ray_coord: float, s: float) -> tuple[float, float]:
         """The undistorted pixel at pencil coordinates (ray_coord, s)."""
-        if self.at_infinity:
-            d = self._axis
-            return (float(self.a[0] + s * d[0] - ray_coord * d[1]), float(self.a[1] + s * d[1] + ray_coord * d[0]))
-        ax = self._axis
-        c, sn = math.cos(ray_coord), math.sin(ray_coord)
-        direction = (ax[0] * c - ax[1] * sn, ax[1] * c + ax[0] * sn)
-        r = -s if self.behind else s
-        return float(self.a[0] + r * direction[0]), float(self.a[1] + r * direction[1])
+        u, v = self._points(np.asarray(ray_coord), np.asarray(s))
+        return float(u), float(v)
 
     def coordinates(self, u: float, v: float) -> tuple[float, float]:
         """(ray coordinate, s) of an undistorted pixel: the inverse of point()."""

@@ -196,34 +196,27 @@ class CableEstimator:
         timer: StageTimer | None = None,
     ) -> CableEstimate:
         """Take the events since the last update (t <= t_now_us) and estimate the cable state at t_now_us."""
+        streaming = events.shape[0] > 0
         if self.rays is not None and self.ray_detector is not None:
-            return self._update_on_rays(self.rays, self.ray_detector, events, t_now_us, attitude, timer)
-        self.window.advance(events, t_now_us)
-        _lap(timer, "window")
-        cloud = self.window.mixed_voxels()
-        _lap(timer, "polarity_filter")
-        labels = self.clusterer.labels(cloud)
-        _lap(timer, "clustering")
-        R_WB = attitude.rotation(t_now_us)
-        measurement = self._measure(cloud, labels, t_now_us, R_WB, streaming=events.shape[0] > 0)
+            self.rays.advance(events, t_now_us)
+            _lap(timer, "window")
+            R_WB = attitude.rotation(t_now_us)
+            measurement = self._measure_on_rays(self.rays, self.ray_detector, t_now_us, R_WB, streaming)
+            candidates = int(np.count_nonzero(self.rays.counts))
+        else:
+            self.window.advance(events, t_now_us)
+            _lap(timer, "window")
+            cloud = self.window.mixed_voxels()
+            _lap(timer, "polarity_filter")
+            labels = self.clusterer.labels(cloud)
+            _lap(timer, "clustering")
+            R_WB = attitude.rotation(t_now_us)
+            measurement = self._measure(cloud, labels, t_now_us, R_WB, streaming)
+            candidates = len(cloud)
         if measurement is not None:
             self._remember(measurement, attitude)
         _lap(timer, "line_fit")
-        estimate = self._estimate(t_now_us, R_WB, measurement, len(cloud), timer)
-        _lap(timer, "geometry")
-        return estimate
-
-    def _update_on_rays(self, rays: PencilWindow, detector: RayDetector, events: EventArray, t_now_us: int,
-                        attitude: AttitudeSource, timer: StageTimer | None) -> CableEstimate:
-        """update() with the pencil detector: the same track, pendulum and smoother around find_cable."""
-        rays.advance(events, t_now_us)
-        _lap(timer, "window")
-        R_WB = attitude.rotation(t_now_us)
-        measurement = self._measure_on_rays(rays, detector, t_now_us, R_WB, streaming=events.shape[0] > 0)
-        if measurement is not None:
-            self._remember(measurement, attitude)
-        _lap(timer, "line_fit")
-        estimate = self._estimate(t_now_us, R_WB, measurement, int(np.count_nonzero(rays.counts)), timer)
+        estimate = self._estimate(t_now_us, R_WB, measurement, candidates, timer)
         _lap(timer, "geometry")
         return estimate
 
@@ -245,7 +238,7 @@ class CableEstimator:
                 return None  # a still cable makes no events: it is where it was
             self._misses += 1
             return None
-        end = np.array([float(x) for x in camera.distort_pixel(*found.end_uv)])
+        end = np.array(found.end_px)
         if predicted is None:
             if not self._confirmed(end):
                 return None
@@ -260,7 +253,7 @@ class CableEstimator:
         self._last_seen, self._last_seen_us = seen, t_now_us
         # The run ends at the far side of the load's outline: its centre lies a load radius back, and
         # h(u, v) puts it end_offset_m past the cable's end (a ball hung at its top: its radius).
-        u, v = self._load_centre(end, found.line, self.config.cable.end_offset_m)
+        u, v = self._stepped_back(*found.end_uv, found.line, self.config.cable.end_offset_m)
         self.last_measurement = CableMeasurement(min(found.t_us, t_now_us), u, v, found.support, found.line)
         return self.last_measurement
 
@@ -272,24 +265,24 @@ class CableEstimator:
         since_us = t_now_us - self._last_seen_us
         if self._last is None or since_us > est.pendulum_coast_ms * 1000:
             return None, est.gate_px
-        n_W = self.pendulum.direction_at(t_now_us, R_WB[:, 2])
-        uv = self._last
-        if n_W is not None and (x_C := self._in_camera(n_W, R_WB))[2] > 0.0:
-            u, v = self.geometry.camera.project(x_C)
-            uv = (float(u), float(v))
-        return uv, est.gate_px + est.max_speed_px_s * since_us / 1e6
+        return self._expected_end(self._last, t_now_us, R_WB), est.gate_px + est.max_speed_px_s * since_us / 1e6
 
     def _prediction(self, t_now_us: int, R_WB: FloatArray) -> tuple[float, float] | None:
         """Where the load end is expected now: the pendulum's direction seen by the camera posed as it is,
         before that the smoother's last value; None while (re)acquiring."""
         if self._last is None or self._misses >= self.config.estimator.reacquire_after:
             return None
+        return self._expected_end(self._last, t_now_us, R_WB)
+
+    def _expected_end(self, last: tuple[float, float], t_now_us: int, R_WB: FloatArray) -> tuple[float, float]:
+        """The pendulum's direction seen by the camera posed as it is, or `last` (the smoother's value)
+        before the pendulum has started."""
         n_W = self.pendulum.direction_at(t_now_us, R_WB[:, 2])
         if n_W is None:
-            return self._last
+            return last
         x_C = self._in_camera(n_W, R_WB)
         if not x_C[2] > 0.0:
-            return self._last  # behind the camera: no place in the image to gate around
+            return last  # behind the camera: no place in the image to gate around
         u, v = self.geometry.camera.project(x_C)
         return float(u), float(v)
 
@@ -478,11 +471,14 @@ class CableEstimator:
             return False  # the reference is not on this line (a take-over elsewhere): it follows the line
         return -ahead > FALL_BACK_RATIO * self.config.estimator.line_support_px + self._moved_px(t_now_us)
 
-    def _load_centre(self, end: FloatArray, line: CableLine, radius_m: float | None = None) -> tuple[float, float]:
+    def _load_centre(self, end: FloatArray, line: CableLine) -> tuple[float, float]:
         """The seen end, undistorted, stepped back along the line by the image radius of the load whose
-        outline's far tip the detector reached (load_tip_radius_m unless given)."""
+        outline's far tip the detector reached (load_tip_radius_m)."""
         u, v = self.geometry.camera.undistort(end[0], end[1])
-        radius = self.config.estimator.load_tip_radius_m if radius_m is None else radius_m
+        return self._stepped_back(float(u), float(v), line, self.config.estimator.load_tip_radius_m)
+
+    def _stepped_back(self, u: float, v: float, line: CableLine, radius: float) -> tuple[float, float]:
+        """An undistorted end stepped back along the line by the image radius of a ball of `radius` there."""
         if radius <= 0.0:
             return float(u), float(v)
         z = self.geometry.depth_at(float(u), float(v))

@@ -1,26 +1,28 @@
 """Which ray of the pencil is the cable, and where along it the load is: one score, no special cases.
 
-For every ray and every cell along it, the mixed-polarity events beyond what the ground would put there
+For every ray and every cell along it, the events beyond (or short of) what the ground would put there
 are counted against the noise of that count. The ground's share comes from the rays beside it (the
 same cells along, background_rays on each side past the ray's own neighbours): texture varies over the
 image, and its density at the same distance from a is the fairest guess for what lies under the cable.
 Events of clustered sensor output are not independent: the noise of a count is its expectation (plus
-one, for empty ground) times the dispersion the whole image shows, its counts' variance over their mean.
+one, for empty ground) times the dispersion the rays scored show, their counts' variance over their mean.
 
 A cell's evidence is its excess less noise_sigmas of that noise. The cable runs from where it enters
 the image to the load, so the score of "the load is at cell j of ray k" is the sum of the evidence from
 the ray's start to j: a gap in the cable costs what it lacks, a stretch of ground beyond the load costs
 its noise, and ground texture lined up with the cable past the load does not add up. The best end of
 each ray is the maximum of that running sum; the cable is the best ray within the gate of where the
-track expects the load (any ray while acquiring), if its score stands out from the other rays' by
-min_sigmas (robust spread), its end lies inside the image (a line on the ground runs on to the far
-border; a load does not), and it is a cable hanging into view: at least min_length_px of it supported,
-and at least min_support of its cells from the border to the end (a cable moving in the image makes
-events along its whole length; texture lined up with a ray for a stretch does not).
+track expects the load (any ray while acquiring, when its score must stand out by min_sigmas from the
+spread of the other rays that show a run at all), its end lies inside the image (a line on the ground
+runs on to the far border; a load does not), and it is a cable hanging into view: at least
+min_length_px of it supported, and (acquiring) at least min_support of its cells from the border to
+the end (a cable moving in the image makes events along its whole length; texture lined up with a ray
+for a stretch does not).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +41,7 @@ CHI_CAP = 9.0
 
 @dataclass(frozen=True, slots=True)
 class RaySettings:
-    """What find_cable weighs (config.toml's [estimator] documents each)."""
+    """What RayDetector.find weighs (config.toml's [estimator] documents each)."""
 
     background_rays: int
     noise_sigmas: float
@@ -52,15 +54,15 @@ class RaySettings:
 
 @dataclass(frozen=True, slots=True)
 class RayDetection:
-    """The cable found on one ray: its line, its load end (undistorted px), when the end was seen, and
-    how strongly (cells above the ground, events above it, and the score's distance from the other rays')."""
+    """The cable found on one ray: its line, its load end (undistorted, and as the lens shows it), when
+    the end was seen, how many cells support it, and (acquiring; NaN tracking) how far its score stands
+    out from the other rays'."""
 
     line: CableLine
     end_uv: tuple[float, float]
-    s_end: float
+    end_px: tuple[float, float]
     t_us: int
     support: int
-    excess: float
     sigmas: float
 
 
@@ -70,7 +72,6 @@ class _Evidence:
     density: FloatArray  # the ground's events per pixel about each ray and cell (rays, cells)
     running: FloatArray  # each ray's evidence summed from its start (rays, cells)
     above: npt.NDArray[np.bool_]  # cells whose band beats the allowance
-    dispersion: float  # the counts' variance over their mean, across the rays scored
     area: FloatArray  # pixels per cell (rays, cells)
     first: int  # the pencil's ray bin of row 0 (the rays scored may be the gate's only)
 
@@ -120,10 +121,10 @@ def _bands(area: FloatArray, half: npt.NDArray[np.int64], k: int) -> _Bands:
 
 
 def _standing_out(area: FloatArray, bands: _Bands, grid: FloatArray, noise_sigmas: float
-                  ) -> tuple[FloatArray, FloatArray, float]:
+                  ) -> tuple[FloatArray, FloatArray]:
     """Per bin and cell, the band's summed standing out from the ground (in units of its variance,
-    capped, less its mean under the ground alone, less noise_sigmas of its spread), the ground's
-    density about it, and the image's dispersion."""
+    capped, less its mean under the ground alone, less noise_sigmas of its spread) and the ground's
+    density about it."""
     inside = bands.inside
     zero = np.zeros((1, grid.shape[1]))
     grid_cs = np.vstack([zero, np.cumsum(grid, axis=0)])
@@ -155,14 +156,14 @@ def _standing_out(area: FloatArray, bands: _Bands, grid: FloatArray, noise_sigma
     null_cs = np.vstack([zero, np.cumsum(null * null, axis=0)])
     cable = _band_sums(chi_cs, bands.near_lo, bands.near_hi) - noise_sigmas * _allowance(
         null_cs, bands.near_lo, bands.near_hi)
-    return cable, density, dispersion
+    return cable, density
 
 
 def _evidence(area: FloatArray, bands: _Bands, grid: FloatArray, settings: RaySettings, first: int = 0
               ) -> _Evidence:
-    band, density, dispersion = _standing_out(area, bands, grid, settings.noise_sigmas)
+    band, density = _standing_out(area, bands, grid, settings.noise_sigmas)
     evidence = np.where(bands.inside, band, 0.0)
-    return _Evidence(grid, density, np.cumsum(evidence, axis=1), evidence > 0.0, dispersion, area, first)
+    return _Evidence(grid, density, np.cumsum(evidence, axis=1), evidence > 0.0, area, first)
 
 
 def _allowance(null_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np.intp]) -> FloatArray:
@@ -187,7 +188,7 @@ BLOCKS_KEPT = 256
 
 
 class RayDetector:
-    """find_cable over one pencil: its bands worked out once, and for the gate's blocks of rays."""
+    """The cable's ray in a pencil window: the pencil's bands worked out once, and for the gate's blocks."""
 
     def __init__(self, pencil: Pencil, settings: RaySettings) -> None:
         self.pencil = pencil
@@ -219,9 +220,11 @@ class RayDetector:
         score = float(candidates[ray, cell])
         if not score > 0.0:
             return None
-        sigmas = _stands_out(running, ray, score, settings.background_rays, 1.0)
-        if predicted_uv is None and sigmas < settings.min_sigmas:
-            return None  # acquiring: the best of all rays must stand out from the rest
+        sigmas = math.nan
+        if predicted_uv is None:  # acquiring: the best of all rays must stand out from the rest
+            sigmas = _stands_out(running, ray, score, settings.background_rays)
+            if sigmas < settings.min_sigmas:
+                return None
         return _detection(window, ev, ray, cell, sigmas, settings, acquiring=predicted_uv is None)
 
     def _block(self, predicted_uv: tuple[float, float], gate_px: float) -> tuple[int, int]:
@@ -248,24 +251,24 @@ class RayDetector:
         """All events in the bins about the ray through uv within the gate of it along the ray: what a
         cable hanging still there would leave (noise alone)."""
         pencil = self.pencil
-        grid = window.grid()
-        near = _gate(pencil, grid.shape, uv, self.settings.gate_px)
         ray_p, _ = pencil.coordinates(*uv)
-        ray = int(np.clip(np.floor((ray_p - pencil.ray_lo) / pencil.step), 0, grid.shape[0] - 1))
-        lo, hi = max(ray - 1, 0), min(ray + 2, grid.shape[0])
-        return float(grid[lo:hi][near[lo:hi]].sum())
+        ray = int(np.clip(np.floor((ray_p - pencil.ray_lo) / pencil.step), 0, pencil.rays - 1))
+        lo, hi = max(ray - 1, 0), min(ray + 2, pencil.rays)
+        rows = window.grid()[lo:hi]
+        return float(rows[_gate(pencil, rows.shape, uv, self.settings.gate_px, lo)].sum())
 
 
-def _stands_out(running: FloatArray, ray: int, score: float, k: int, floor: float) -> float:
+def _stands_out(running: FloatArray, ray: int, score: float, k: int) -> float:
     """How many sigmas the chosen score lies above the best scores of the rays away from it that show
     anything at all: ground texture lines up with many rays a little, a cable with one by far. Most
-    rays' best is no run at all (0), so the spread is that of the rays that have one."""
+    rays' best is no run at all (0), so the spread is that of the rays that have one, and never under
+    one bin's chi-square unit (empty ground: the score itself)."""
     best = running.max(axis=1)
     others = np.concatenate([best[: max(ray - k, 0)], best[ray + k + 1 :]])
     some = others[others > 0.0]
     if some.size < 3:
-        return score / floor
-    return (score - float(some.mean())) / max(float(some.std()), floor)
+        return score
+    return (score - float(some.mean())) / max(float(some.std()), 1.0)
 
 
 # The ray's angle and the end's time are read from the cells this near the end (the cable's thin part).
@@ -301,4 +304,4 @@ def _detection(window: PencilWindow, ev: _Evidence, ray: int, cell: int, sigmas:
     seen = int((area[ray, : cell + 1] > 0).sum())
     if support * pencil.cell_px < settings.min_length_px or (acquiring and support < settings.min_support * seen):
         return None  # not a cable hanging into view: too short, or (acquiring) not continuous from the border
-    return RayDetection(pencil.line(coord), (u, v), s_end, int(t_us), support, total, sigmas)
+    return RayDetection(pencil.line(coord), (u, v), (float(du), float(dv)), int(t_us), support, sigmas)
