@@ -54,12 +54,19 @@ def _seed(text: str) -> int:
     return value
 
 
-def _ground(text: str) -> str:
-    from cableflight.sim.grounds import GROUNDS  # only simulate-events needs the simulator
+def _scene_kind(name: str) -> Callable[[str], str]:
+    """An argument checked against one of the simulator's lists (GROUNDS, MOTIONS), imported only when
+    parsed: only simulate-events needs the simulator."""
 
-    if text not in GROUNDS:
-        raise argparse.ArgumentTypeError(f"{text!r} is not one of {', '.join(GROUNDS)}")
-    return text
+    def check(text: str) -> str:
+        from cableflight.sim import scenes
+
+        kinds: tuple[str, ...] = getattr(scenes, name)
+        if text not in kinds:
+            raise argparse.ArgumentTypeError(f"{text!r} is not one of {', '.join(kinds)}")
+        return text
+
+    return check
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -74,12 +81,12 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=_seed, default=1, metavar="K")
     sim.add_argument("--out", type=Path, required=True, metavar="DIR")
     sim.add_argument("--format", choices=["npz", "h5", "txt"], default="npz", help="events file format")
-    sim.add_argument("--ground", type=_ground, metavar="KIND",
+    sim.add_argument("--ground", type=_scene_kind("GROUNDS"), metavar="KIND",
                      help="outdoor: the ground under the camera: blobs (default), plain, fine or lines")
     sim.add_argument("--height", type=_positive_float, metavar="M", help="outdoor: flight height (8 m)")
     sim.add_argument("--no-cable", action="store_true", help="outdoor: the same flight, nothing hanging in view")
-    sim.add_argument("--motion", choices=["hover", "cruise", "aggressive"],
-                     help="outdoor: how the vehicle flies (cruise)")
+    sim.add_argument("--motion", type=_scene_kind("MOTIONS"), metavar="KIND",
+                     help="outdoor: how the vehicle flies: hover, cruise (default) or aggressive")
 
     est = sub.add_parser("estimate", help="estimate the cable state from an event file")
     est.add_argument("events", type=Path, metavar="EVENTS")

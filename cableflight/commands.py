@@ -123,9 +123,13 @@ def read_attitude(path: Path | None) -> AttitudeTrack | None:
 
 
 def run_estimate(events_path: Path, config_path: Path, attitude_path: Path | None = None,
-                 truth_path: Path | None = None) -> EstimateRun:
-    """Read, estimate (timing every stage) and, with truth, score: the core of `estimate`."""
+                 truth_path: Path | None = None, detector: str | None = None) -> EstimateRun:
+    """Read, estimate (timing every stage) and, with truth, score: the core of `estimate`. detector
+    overrides the config's [estimator] detector (the benchmarks compare both on one recording)."""
     config = load_config(config_path)
+    if detector is not None:
+        config = Config.model_validate(
+            config.model_dump() | {"estimator": config.estimator.model_dump() | {"detector": detector}})
     recording = read_events(events_path)
     _check_sensor(recording, config, events_path)
     track = read_attitude(attitude_path)

@@ -20,12 +20,12 @@ from cableflight.estimation.camera import CameraModel
 from cableflight.events.types import EVENT_DTYPE, EventArray
 from cableflight.frames import cable_angles, cable_rates, cable_vector, rotation_zyx
 from cableflight.sim.dvs import DvsParameters, DvsSensor
-from cableflight.sim.grounds import GroundKind, make_ground
+from cableflight.sim.grounds import GROUNDS, GroundKind, make_ground
 from cableflight.sim.motion import HoverAt, VehicleMotion, WanderingFlight
 from cableflight.sim.pendulum import PendulumState, step_pendulum
 from cableflight.sim.render import CameraPose, GroundTexture, SceneRenderer
 
-__all__ = ["MOTIONS", "SCENES", "OutdoorVariant", "SceneSpec", "SimulatedScene", "make_scene", "simulate"]
+__all__ = ["GROUNDS", "MOTIONS", "SCENES", "OutdoorVariant", "SceneSpec", "SimulatedScene", "make_scene", "simulate"]
 
 FloatArray = npt.NDArray[np.float64]
 SceneName = Literal["indoor", "outdoor"]

@@ -24,34 +24,14 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+from functools import partial
 from pathlib import Path
 
-from matrix import CELLS, run_matrix
+from matrix import CELLS, cached_recording, run_matrix, score_recording
 from record import append_section
 
-from cableflight.commands import run_estimate
 from cableflight.estimation.report import Accuracy, format_accuracy
-from cableflight.sim.recording import write_recording
-from cableflight.sim.scenes import make_scene, simulate
-
-
-def _recording(name: str, seed: int, duration_s: float, cache: Path | None, work: Path) -> Path:
-    """The directory holding scene `name` at `seed`, simulated and written there unless already cached.
-    config.toml is written last, so a directory an interrupted run left without it is simulated again."""
-    out = (cache if cache is not None else work) / f"{name}-seed{seed}-{duration_s:g}s"
-    if cache is None or not (out / "config.toml").exists():
-        write_recording(simulate(make_scene(name, seed), duration_s, seed), out)
-    return out
-
-
-def _score(out: Path) -> tuple[Accuracy, float]:
-    """Accuracy of the estimate of one recording, read as `cableflight estimate` reads it, and its event rate."""
-    run = run_estimate(out / "events.npz", out / "config.toml", out / "attitude.csv", out / "truth.csv")
-    if run.accuracy is None:
-        raise SystemExit(f"{out}: no truth to score against")
-    t = run.recording.events["t"]
-    rate = t.shape[0] / max(float(t[-1] - t[0]) / 1e6, 1e-9) if t.shape[0] else 0.0
-    return run.accuracy, rate
+from cableflight.sim.scenes import make_scene
 
 
 def main() -> int:
@@ -73,7 +53,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as work:
         for name in args.scenes:
             for seed in args.seeds:
-                score, rate = _score(_recording(name, seed, args.duration, args.cache, Path(work)))
+                root = args.cache if args.cache is not None else Path(work)
+                score, rate = score_recording(cached_recording(name, seed, args.duration, root,
+                                                               partial(make_scene, name)))
                 rows.append((f"{name} seed {seed}", score))
                 rates.append(f"{name} seed {seed}: {rate / 1e6:.2f} Mev/s")
                 print(format_accuracy(rows[-1:]).splitlines()[-1], flush=True)

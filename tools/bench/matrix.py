@@ -12,26 +12,22 @@ from __future__ import annotations
 import fnmatch
 import subprocess
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from record import ROOT, append_section
 
-from cableflight.commands import read_attitude
-from cableflight.config import Config, load_config
-from cableflight.estimation.offline import estimate_recording
-from cableflight.estimation.report import TRUTH_HEADER, Accuracy, accuracy
-from cableflight.events.formats import read_events
+from cableflight.commands import run_estimate
+from cableflight.estimation.report import Accuracy
 from cableflight.sim.recording import write_recording
-from cableflight.sim.scenes import OutdoorVariant, SceneSpec, make_scene, simulate
-from cableflight.tables import read_table
+from cableflight.sim.scenes import GROUNDS, MOTIONS, OutdoorVariant, SceneSpec, make_scene, simulate
 
-GROUND_KINDS = ("plain", "blobs", "fine", "lines")
 HEIGHTS_M = (3, 6, 12)
-MOTION_KINDS = ("hover", "cruise", "aggressive")
 CELLS: tuple[str, ...] = (
-    *(f"{g}-{h}m-{m}" for g in GROUND_KINDS for h in HEIGHTS_M for m in MOTION_KINDS),
+    *(f"{g}-{h}m-{m}" for g in GROUNDS for h in HEIGHTS_M for m in MOTIONS),
     "indoor",
     "nocable-fine",
     "nocable-blobs",
@@ -73,23 +69,25 @@ class CellScore:
         return max(self.phi_deg, self.theta_deg) <= 3.0 and self.detected >= 0.95
 
 
-def _recording(cell: str, seed: int, duration_s: float, root: Path) -> Path:
-    out = root / f"{cell}-seed{seed}-{duration_s:g}s"
-    if not (out / "config.toml").exists():  # config.toml is written last: an interrupted run is redone
-        write_recording(simulate(scene_of(cell, seed), duration_s, seed), out)
+def cached_recording(label: str, seed: int, duration_s: float, root: Path,
+                     spec_of: Callable[[int], SceneSpec]) -> Path:
+    """The directory under root holding scene `label` at `seed`, simulated and written there unless there
+    already. config.toml is written last, so a directory an interrupted run left without it is redone."""
+    out = root / f"{label}-seed{seed}-{duration_s:g}s"
+    if not (out / "config.toml").exists():
+        write_recording(simulate(spec_of(seed), duration_s, seed), out)
     return out
 
 
-def _score(out: Path, detector: str) -> tuple[Accuracy, float]:
-    config = load_config(out / "config.toml")
-    config = Config.model_validate(
-        config.model_dump() | {"estimator": config.estimator.model_dump() | {"detector": detector}})
-    recording = read_events(out / "events.npz")
-    table = estimate_recording(recording.events, config, read_attitude(out / "attitude.csv"))
-    score = accuracy(table, read_table(out / "truth.csv", TRUTH_HEADER))
-    t = recording.events["t"]
+def score_recording(out: Path, detector: str | None = None) -> tuple[Accuracy, float]:
+    """Accuracy of the estimate of one recording, read as `cableflight estimate` reads it (with the
+    detector given, else the recording's), and its event rate."""
+    run = run_estimate(out / "events.npz", out / "config.toml", out / "attitude.csv", out / "truth.csv", detector)
+    if run.accuracy is None:
+        raise SystemExit(f"{out}: no truth to score against")
+    t = run.recording.events["t"]
     rate = t.shape[0] / max(float(t[-1] - t[0]) / 1e6, 1e-9) if t.shape[0] else 0.0
-    return score, rate
+    return run.accuracy, rate
 
 
 def _mean(values: list[float]) -> float:
@@ -99,7 +97,8 @@ def _mean(values: list[float]) -> float:
 
 def score_cell(cell: str, seeds: list[int], detector: str, duration_s: float, root: Path) -> CellScore:
     """A cell's mean scores over its seeds (RMSE over valid estimates; NaN where there were none)."""
-    scores = [_score(_recording(cell, seed, duration_s, root), detector) for seed in seeds]
+    scores = [score_recording(cached_recording(cell, seed, duration_s, root, partial(scene_of, cell)), detector)
+              for seed in seeds]
     acc = [a for a, _ in scores]
     return CellScore(
         cell, detector, _mean([a.rmse_phi_L_deg for a in acc]), _mean([a.rmse_theta_L_deg for a in acc]),
