@@ -128,8 +128,7 @@ def run_estimate(events_path: Path, config_path: Path, attitude_path: Path | Non
     overrides the config's [estimator] detector (the benchmarks compare both on one recording)."""
     config = load_config(config_path)
     if detector is not None:
-        config = Config.model_validate(
-            config.model_dump() | {"estimator": config.estimator.model_dump() | {"detector": detector}})
+        config = config.with_detector(detector)
     recording = read_events(events_path)
     _check_sensor(recording, config, events_path)
     track = read_attitude(attitude_path)

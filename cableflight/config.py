@@ -399,6 +399,11 @@ class Config(_Section):
     davis: DavisConfig = DavisConfig()
     daemon: DaemonConfig = DaemonConfig()
 
+    def with_detector(self, detector: str) -> Config:
+        """This configuration with [estimator] detector swapped (checked as a file's value is)."""
+        estimator = EstimatorConfig.model_validate(self.estimator.model_dump() | {"detector": detector})
+        return self.model_copy(update={"estimator": estimator})
+
 
 def _where(loc: tuple[int | str, ...]) -> str:
     """('camera', 'fx') -> '[camera] fx'; list indices are appended as [i]."""

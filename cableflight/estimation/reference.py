@@ -120,8 +120,8 @@ class ColdBezier(BezierSmoother):
 def reference_estimator(config: Config) -> CableEstimator:
     """A CableEstimator rebuilt from scratch every window: voxels, KD-tree clusters, Bezier QP (the
     paper's point-cloud detector, whichever detector the config asks for)."""
-    est = config.estimator.model_copy(update={"detector": "rules"})
-    estimator = CableEstimator(config.model_copy(update={"estimator": est}))
+    est = config.estimator
+    estimator = CableEstimator(config.with_detector("rules"))
     estimator.bezier = ColdBezier(estimator.bezier.settings)
     estimator.window = RebuildWindow(estimator.spec)  # type: ignore[assignment]
     estimator.clusterer = KDTreeClusterer(  # type: ignore[assignment]

@@ -31,10 +31,7 @@ def _estimate(scene: SimulatedScene, config: Config | None = None) -> EstimateTa
 
 def _rules(config: Config) -> Config:
     """The config with the rules detector: the tests of its held ends, walks and fallbacks."""
-    return config.model_copy(update={"estimator": config.estimator.model_copy(update={"detector": "rules"})})
-
-
-RULES = {"detector": "rules"}
+    return config.with_detector("rules")
 
 
 def test_indoor_accuracy_and_detection(indoor_scene: SimulatedScene) -> None:
@@ -192,7 +189,7 @@ def _last(updates: Iterator[tuple[int, CableEstimate]]) -> CableEstimate:
 
 
 def test_an_end_that_jumps_outwards_is_measured_but_not_held_against_the_walk_back() -> None:
-    config = Config.model_validate({"estimator": RULES})
+    config = _rules(Config())
     steady = [150] * 120  # longer than the Bezier's history: the track is established, holds may start
     # A load end gone quiet (the walk falls 30 px short, nothing beyond): once the 25 ms window holds
     # none of the old end's events (5 updates), the end is held where it was last seen.
@@ -224,7 +221,7 @@ def test_an_end_falling_back_in_quick_steps_is_held_until_the_load_can_have_move
     # longer walk: each step is within the hold's allowance, but both together are faster than the
     # load moves. Taken as the end last seen, the first step carried the hold's reference up the cable
     # and the second was not held either (the walk's end straight away).
-    config = Config.model_validate({"estimator": RULES})
+    config = _rules(Config())
     est = CableEstimator(config)
     seen = _run(est, [150] * 120 + [167] * 3 + [184] * 10, np.random.default_rng(3))
     steps = [round(v) for v in seen[120:]]
@@ -241,7 +238,7 @@ def test_a_quiet_load_end_is_held_once_the_track_has_lasted_a_share_of_the_bezie
     # The quiet load end of the first test, on a track 50 detections old (the Bezier holds 100, the
     # hold starts at HOLD_AFTER_HISTORY_SHARE = 40 %): held. On one 30 detections old it may still be
     # on ground texture, and nothing is held yet.
-    config = Config.model_validate({"estimator": RULES})
+    config = _rules(Config())
     seen = _run(CableEstimator(config), [150] * 50 + [180] * 8, np.random.default_rng(1))
     assert all(v == pytest.approx(150.0, abs=3.0) for v in seen[-3:])
     seen = _run(CableEstimator(config), [150] * 30 + [180] * 8, np.random.default_rng(1))
@@ -353,7 +350,7 @@ def test_the_pendulum_is_the_estimate_once_it_has_settled() -> None:
 def test_a_track_re_acquired_within_the_coast_keeps_the_settled_pendulum_one_after_it_starts_afresh() -> None:
     coast_updates = 50  # pendulum_coast_ms = 250 by default
     settled = [150] * 160
-    est = CableEstimator(Config.model_validate({"estimator": RULES}))
+    est = CableEstimator(_rules(Config()))
     _run(est, settled + [None] * 20, np.random.default_rng(6))
     assert est.last_prediction is None  # re-acquiring: no gate...
     assert est.pendulum.started  # ...but nothing has been seen elsewhere: the old track's state is carried
@@ -361,7 +358,7 @@ def test_a_track_re_acquired_within_the_coast_keeps_the_settled_pendulum_one_aft
     _run_from(est, 180, [150] * 10, np.random.default_rng(7))
     assert est.last_prediction is not None  # tracking again (a new track, 100 ms after the loss)...
     assert est.pendulum.corrections > at_the_loss  # ...on the same pendulum, still the estimate
-    late = CableEstimator(Config.model_validate({"estimator": RULES}))
+    late = CableEstimator(_rules(Config()))
     _run(late, settled + [None] * (coast_updates + 10) + [150] * 10, np.random.default_rng(6))
     assert late.last_prediction is not None  # tracking again, 300 ms after the loss...
     assert not late.pendulum.started  # ...afresh: the smoother predicts until the new track has lasted
@@ -430,7 +427,7 @@ def test_a_cable_gone_from_the_gate_is_not_quiet() -> None:
     each other show up 60 px to either side (beyond the gate; neither dominant, so neither takes over):
     that is no still cable. Those updates are misses and the track is re-acquired, not held at the
     empty gate with a valid estimate."""
-    est = CableEstimator(Config.model_validate({"estimator": RULES}))
+    est = CableEstimator(_rules(Config()))
     track, period, rng = AttitudeTrack.level(), est.update_period_us, np.random.default_rng(10)
     _run(est, [HANGING_V] * 160, rng)
     assert est.pendulum.corrections >= est.config.estimator.pendulum_estimate_after

@@ -112,8 +112,7 @@ def _rates_table(results: dict[float, dict[str, dict[str, float]]]) -> str:
 def _rates(args: argparse.Namespace) -> int:
     """Update time against event rate over fine ground (see the module's docstring)."""
     spec = make_scene("outdoor", args.seed, OutdoorVariant(ground="fine"))
-    pencil = spec.config.estimator.model_copy(update={"detector": "pencil"})
-    spec = dataclasses.replace(spec, config=spec.config.model_copy(update={"estimator": pencil}))
+    spec = dataclasses.replace(spec, config=spec.config.with_detector("pencil"))
     scene = simulate(spec, args.duration, args.seed)
     rng = np.random.default_rng(args.seed)
     results = {}
@@ -133,8 +132,7 @@ def _estimators(config: Config, rules_too: bool) -> dict[str, object]:
     """The estimator as configured, the reference, and with rules_too the rules detector as well."""
     out: dict[str, object] = {"fast": CableEstimator(config), "reference": reference_estimator(config)}
     if rules_too:
-        rules = config.model_copy(update={"estimator": config.estimator.model_copy(update={"detector": "rules"})})
-        out["rules"] = CableEstimator(rules)
+        out["rules"] = CableEstimator(config.with_detector("rules"))
     return out
 
 

@@ -118,7 +118,7 @@ def _config(recording: Path, state_dir: Path, detector: str | None = None) -> Co
     swapped when given), replayed."""
     scene, base = load_config(recording / "config.toml"), dry_run_config()
     if detector is not None:
-        scene = scene.model_copy(update={"estimator": scene.estimator.model_copy(update={"detector": detector})})
+        scene = scene.with_detector(detector)
     events = next(recording.glob("events.*"))
     daemon = base.daemon.model_copy(update={"source": "replay", "replay_file": str(events), "state_dir": str(state_dir),
                                             "nmpc_deadline_ms": 40.0})
