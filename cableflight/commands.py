@@ -445,7 +445,7 @@ def fly(args: argparse.Namespace) -> int:
     import asyncio
     import signal
 
-    from cableflight.app import Daemon
+    from cableflight.daemon import Daemon
     from cableflight.mission.files import read_mission
 
     config = load_config(args.config)

@@ -21,7 +21,7 @@ from cableflight.logs import get_logger
 from cableflight.mavlink.attitude_target import AttitudeTarget, AttitudeTargetSender, ThrustMapping
 from cableflight.mavlink.commands import ClockOffset, Commander, CommandError
 from cableflight.mavlink.link import MavLink
-from cableflight.mavlink.telemetry import STREAMS_HZ, Telemetry
+from cableflight.mavlink.telemetry import STREAMS_HZ, Telemetry, TelemetryListener
 
 __all__ = ["Autopilot"]
 
@@ -96,6 +96,10 @@ class Autopilot:
     def from_config(cls, config: MavlinkConfig, request_cable_truth: bool = False) -> Autopilot:
         return cls(config.connect, config.target_system, config.max_rate_hz, _signing_key(config.signing_key_file),
                    request_cable_truth)
+
+    def subscribe(self, listener: TelemetryListener) -> None:
+        """`listener(msg, telemetry)` after each message has updated the telemetry (in the link's reader)."""
+        self.link.callbacks.append(lambda m: listener(m, self.telemetry))
 
     def stream(self, target: AttitudeTarget) -> None:
         """Send an attitude target now (rate-limited); the caller decides whether it may."""

@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -15,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from cableflight.mavlink.ardupilot import CopterMode
 from cableflight.mavlink.ned import euler_enu_flu_from_ned_frd, ned_to_enu
 
-__all__ = ["STREAMS_HZ", "CableTruth", "Telemetry"]
+__all__ = ["STREAMS_HZ", "CableTruth", "Telemetry", "TelemetryFeed", "TelemetryListener"]
 
 FloatArray = npt.NDArray[np.float64]
 Message = Any
@@ -144,3 +145,13 @@ class Telemetry:
             p = self._cable_parts
             self.cable_truth = CableTruth(m.time_boot_ms / 1000.0, p["CBL_PHI"], p["CBL_THT"], p["CBL_PHID"],
                                           p["CBL_THTD"])
+
+
+TelemetryListener = Callable[[Message, Telemetry], None]
+
+
+class TelemetryFeed(Protocol):
+    """Where a part of the daemon (the estimator's attitude feed, the simulated camera) hears the autopilot:
+    `listener(msg, telemetry)` runs in the link's reader after `msg` has updated `telemetry`."""
+
+    def subscribe(self, listener: TelemetryListener) -> None: ...

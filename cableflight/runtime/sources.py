@@ -13,6 +13,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -24,13 +25,12 @@ if TYPE_CHECKING:
     from cableflight.config import Config
     from cableflight.estimation.worker import EstimatorWorker
     from cableflight.events.recorder import Recorder
-    from cableflight.sim.camera_process import SimCameraProcess
+    from cableflight.mavlink.telemetry import TelemetryFeed
 
-__all__ = ["DavisFeed", "EventIntake", "EventSource", "ReplayFeed", "SimCameraFeed", "make_source"]
+__all__ = ["DavisFeed", "EventIntake", "EventSource", "ReplayFeed", "make_source"]
 
 log = get_logger("cableflight.sources")
 ARRIVALS_KEPT = 4096  # batches: seconds of DAVIS transfers, far more than an estimate's age
-SIM_POLL_S = 0.001
 STALE_EVENTS_S = 0.5  # no event for this long: the camera is not streaming
 
 
@@ -73,6 +73,7 @@ class EventIntake:
 
 class EventSource(Protocol):
     name: str
+    wants_cable_truth: bool  # a simulated camera renders the vehicle's own cable (CBL_*) when there is one
 
     async def run(self) -> None: ...
 
@@ -80,11 +81,20 @@ class EventSource(Protocol):
 
     def describe(self) -> dict[str, object]: ...
 
+    def subscribe(self, telemetry: TelemetryFeed) -> None:
+        """Listen to the autopilot's telemetry, if the source needs it."""
+
+    def event_time_us(self, autopilot_s: float) -> int | None:
+        """An autopilot time (just arrived) on the events' clock; None while that is not known."""
+
+    def close(self) -> None: ...
+
 
 class DavisFeed:
     """The DAVIS 346 over USB; DavisSource reconnects with capped backoff after an unplug."""
 
     name = "davis"
+    wants_cable_truth = False
 
     def __init__(self, config: Config, intake: EventIntake) -> None:
         from cableflight.events.davis import camera_from_config, find_davis
@@ -101,6 +111,15 @@ class DavisFeed:
         from cableflight.events.davis_source import SourceState
 
         return self.source.state is SourceState.STREAMING and self.intake.event_age_s() < STALE_EVENTS_S
+
+    def subscribe(self, telemetry: TelemetryFeed) -> None:
+        pass  # the DAVIS needs nothing from the autopilot
+
+    def event_time_us(self, autopilot_s: float) -> int | None:
+        return self.camera_us(time.monotonic())  # the message has just arrived
+
+    def close(self) -> None:
+        pass  # run() closes the camera as it ends
 
     def camera_us(self, host_s: float) -> int | None:
         """The camera's clock at a host time, once the clock mapping has been learnt."""
@@ -121,6 +140,7 @@ class ReplayFeed:
     """A recording played as if live (real-time pacing, speed factor)."""
 
     name = "replay"
+    wants_cable_truth = False
 
     def __init__(self, path: Path, intake: EventIntake, speed: float) -> None:
         from cableflight.events.formats import read_events
@@ -140,54 +160,19 @@ class ReplayFeed:
     def describe(self) -> dict[str, object]:
         return {"delivered": self.source.delivered, "lag_s": round(self.source.lag_s, 3)}
 
+    def subscribe(self, telemetry: TelemetryFeed) -> None:
+        pass
 
-class SimCameraFeed:
-    """The simulated camera process: rendered from the poses the daemon sends it; restarted if it dies."""
+    def event_time_us(self, autopilot_s: float) -> int | None:
+        return None  # the recording's own attitude is not known here: level is assumed
 
-    name = "sim"
-
-    def __init__(self, camera: SimCameraProcess, intake: EventIntake) -> None:
-        self.camera, self.intake = camera, intake
-        self.restarts = 0
-        self._unplugged_until = -math.inf
-
-    def unplug(self, for_s: float) -> None:
-        """A fault for dry runs and tests: the camera goes away for `for_s` (its process stops)."""
-        self._unplugged_until = time.monotonic() + for_s
-        self.camera.stop()
-
-    async def run(self) -> None:
-        from cableflight.runtime.supervise import RestartPolicy
-
-        policy = RestartPolicy(first_delay_s=0.5, max_delay_s=5.0)
-        try:
-            while True:
-                started = time.monotonic()
-                self.camera.start()
-                while self.camera.alive:
-                    events = self.camera.read()
-                    if len(events):
-                        self.intake(events)
-                    await asyncio.sleep(SIM_POLL_S)
-                delay = policy.after_run(time.monotonic() - started)
-                log.warning("sim_camera_died", restart_in_s=delay)
-                if delay is None:
-                    return
-                await asyncio.sleep(max(delay, self._unplugged_until - time.monotonic()))
-                self.restarts += 1
-        finally:
-            await asyncio.to_thread(self.camera.stop)
-
-    def healthy(self) -> bool:
-        return self.camera.alive and self.intake.event_age_s() < STALE_EVENTS_S
-
-    def describe(self) -> dict[str, object]:
-        c = self.camera
-        return {"alive": c.alive, "frames": c.frames, "skips": c.skips, "poses_dropped": c.poses_dropped,
-                "restarts": self.restarts}
+    def close(self) -> None:
+        pass
 
 
-def make_source(config: Config, intake: EventIntake, camera: SimCameraProcess | None) -> EventSource:
+def make_source(config: Config, intake: EventIntake, record: Callable[..., None]) -> EventSource:
+    """The source `[daemon] source` names; `record(kind, **fields)` writes to the flight log (the simulated
+    camera logs the truth it renders)."""
     d = config.daemon
     if d.source == "davis":
         return DavisFeed(config, intake)
@@ -195,6 +180,6 @@ def make_source(config: Config, intake: EventIntake, camera: SimCameraProcess | 
         if d.replay_file is None:
             raise ConfigError("[daemon] replay_file: needed with source 'replay'")
         return ReplayFeed(Path(d.replay_file), intake, d.replay_speed)
-    if camera is None:
-        raise ValueError("source 'sim' needs the simulated camera")
-    return SimCameraFeed(camera, intake)
+    from cableflight.sim.camera_source import SimCameraFeed  # only a dry run loads the simulator
+
+    return SimCameraFeed(config, intake, record)

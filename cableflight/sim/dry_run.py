@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from cableflight.app import Daemon
 from cableflight.config import Config
+from cableflight.daemon import Daemon
 from cableflight.errors import CableflightError
 from cableflight.logs import get_logger
 from cableflight.mission.files import write_plan

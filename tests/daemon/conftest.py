@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cableflight.app import Daemon
 from cableflight.config import Config
+from cableflight.daemon import Daemon
 from cableflight.flightlog import read_flight_log
 from cableflight.mission.plan import Mission
 from cableflight.mission.states import FlightState

@@ -14,7 +14,7 @@ from cableflight.mavlink.ardupilot import CopterMode
 from cableflight.mission.geodesy import geodetic_from_enu
 from cableflight.mission.plan import Fence
 from cableflight.mission.states import FlightState
-from cableflight.runtime.sources import SimCameraFeed
+from cableflight.sim.camera_source import SimCameraFeed
 from cableflight.sim.dry_run import DEFAULT_HOME, leg_mission
 from tests.daemon.conftest import Flight, flight_config, fly, records
 
@@ -86,7 +86,7 @@ def test_an_estimator_crash_is_restarted_and_the_flight_carries_on(tmp_path: Pat
 def test_nmpc_deadline_overruns_fall_back_then_hold(tmp_path: Path) -> None:
     async def body(f: Flight) -> None:
         await f.state(FlightState.ACTIVE, 40.0)
-        f.daemon.control.deadline_s = 1e-7  # every solve is late: the fallback answers instead
+        f.daemon.control.loop.deadline_s = 1e-7  # every solve is late: the fallback answers instead
         await f.state(FlightState.HOLD, 5.0)
         await f.until(lambda: f.vehicle.mode == CopterMode.BRAKE, 5.0, "BRAKE on the vehicle")
 
@@ -108,7 +108,7 @@ def test_link_loss_stops_streaming_and_needs_the_operator(tmp_path: Path) -> Non
         await f.until(lambda: f.daemon.ap.link.autopilot_alive, 10.0, "the link back")
         await f.until(lambda: f.vehicle.now_s > back_at + 3.0, 10.0, "3 s with the link back")
         assert f.daemon.state is FlightState.FAILSAFE and f.targets_after(back_at) == 0
-        reply = await f.daemon._operator("resume")
+        reply = await f.daemon.operator_commands("resume")
         assert reply["ok"] and f.daemon.state is FlightState.CONNECTED  # a new preflight, never straight back
 
     fly(tmp_path, body)
@@ -133,7 +133,8 @@ def test_battery_low_returns_then_lands(tmp_path: Path) -> None:
         capacity = f.vehicle.params["BATT_CAPACITY"][0]
         f.vehicle.used_mAh = 0.7 * capacity  # 30 % left ...
         f.vehicle.faults.battery_drain_factor = 0.033 * capacity * 3.6 / 30.0  # ... and 3.3 %/s going
-        await f.until(lambda: f.daemon.vehicle is not None and f.daemon.vehicle.mode == "LAND", 30.0, "LAND seen")
+        seen = f.daemon.flight
+        await f.until(lambda: seen.vehicle is not None and seen.vehicle.mode == "LAND", 30.0, "LAND seen")
 
     fly(tmp_path, body)
     moves = [(r["frm"], r["to"]) for r in records(tmp_path, "transition")]

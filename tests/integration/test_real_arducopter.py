@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from cableflight.app import AUDITED_PARAMS
+from cableflight.daemon.preflight import AUDITED_PARAMS
 from cableflight.mavlink.autopilot import Autopilot
 from cableflight.mission.preflight import PreflightSnapshot, check
 from cableflight.sim.dry_run import stop_process

@@ -43,12 +43,12 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from record import append_section  # noqa: E402
 
-from cableflight.app import Daemon  # noqa: E402
 from cableflight.config import Config, load_config  # noqa: E402
 from cableflight.control.compiled import default_cache_dir  # noqa: E402
 from cableflight.control.loop import ControlLoop  # noqa: E402
 from cableflight.control.nmpc import make_nmpc  # noqa: E402
 from cableflight.control.ocp import spec_from_config  # noqa: E402
+from cableflight.daemon import Daemon  # noqa: E402
 from cableflight.events.formats import read_events, write_events  # noqa: E402
 from cableflight.flightlog import read_flight_log  # noqa: E402
 from cableflight.mission.states import Action, FlightState  # noqa: E402

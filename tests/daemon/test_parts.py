@@ -1,0 +1,146 @@
+"""The daemon's parts on their own: the cable feed's bookkeeping, the route, the tension, and the rule that
+the flight daemon knows nothing of the simulator."""
+
+from __future__ import annotations
+
+import ast
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cableflight.daemon
+from cableflight.config import Config
+from cableflight.daemon.cable_feed import CableView
+from cableflight.daemon.route import Route
+from cableflight.daemon.tension import GRAVITY, Tension
+from cableflight.estimation.pipeline import CableEstimate
+from cableflight.estimation.worker import TimedEstimate
+from cableflight.mavlink.telemetry import Telemetry
+from cableflight.mission.plan import Fence
+from cableflight.sim.dry_run import DEFAULT_HOME, leg_mission, square_mission
+
+DAEMON_DIR = Path(cableflight.daemon.__file__).parent
+
+
+def _estimate(phi: float, valid: bool = True, detected: bool = True) -> TimedEstimate:
+    return TimedEstimate(CableEstimate(0, phi, 0.0, 0.0, 0.0, 0.0, 0.0, detected, valid, 0, 0), 0)
+
+
+def test_no_part_of_the_daemon_imports_the_simulator() -> None:
+    for path in DAEMON_DIR.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n.startswith("cableflight.sim") for n in names), f"{path.name} imports {names}"
+
+
+def test_a_daemon_on_a_replay_loads_no_simulator_module(tmp_path: Path) -> None:
+    """Built from config with a non-simulated source, nothing under cableflight.sim is even loaded."""
+    script = f"""
+import sys
+from pathlib import Path
+from cableflight.config import Config
+from cableflight.daemon import Daemon
+config = Config()
+config = config.model_copy(update={{"daemon": config.daemon.model_copy(update={{"source": "replay",
+                                                                        "replay_file": "x.npz"}})}})
+try:
+    Daemon(config, state_dir=Path({str(tmp_path)!r}))
+except Exception as exc:  # the replay file is not there: the source factory says so
+    print(type(exc).__name__)
+print(sorted(m for m in sys.modules if m.startswith("cableflight.sim")))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
+    assert out.strip().endswith("[]"), out
+
+
+def test_the_cable_view_counts_estimates_and_keeps_the_newest_valid() -> None:
+    view = CableView()
+    assert view.take(_estimate(0.1), now=10.0) and view.latest_s == 10.0 and view.valid_since_s == 10.0
+    assert view.take(_estimate(0.2), now=10.05) and view.valid_since_s == 10.0  # one unbroken run
+    assert not view.take(_estimate(0.3, valid=False), now=10.06)  # not valid: the control never sees it
+    assert view.latest is not None and view.latest.estimate.phi_L == 0.2 and view.valid_since_s == math.inf
+    assert not view.take(_estimate(math.nan), now=10.07)  # a NaN from the estimator is not valid either
+    assert view.running_for_s(10.08) == pytest.approx(0.08)
+    assert view.running_for_s(11.0) == 0.0  # nothing for 0.9 s: not running
+    assert view.quality() == 1.0
+    view.take(_estimate(0.0, valid=False, detected=False), now=10.09)
+    assert view.quality() == 4 / 5
+
+
+def test_the_sustained_angle_ignores_one_estimate_s_spike() -> None:
+    view = CableView()
+    for k, phi in enumerate([0.1, 0.1, 0.6, 0.1]):
+        view.take(_estimate(phi), now=1.0 + 0.01 * k)
+    assert view.sustained_angle(1.03) == 0.1
+
+
+def _telemetry_at(position: tuple[float, float, float]) -> Telemetry:
+    tm = Telemetry()
+    tm.position_m, tm.attitude_rad, tm.home = np.array(position), np.array([0.0, 0.0, 0.5]), DEFAULT_HOME
+    return tm
+
+
+def test_the_route_flies_the_square_waypoint_by_waypoint_and_ends_at_its_last() -> None:
+    tm = _telemetry_at((0.0, 0.0, 5.0))
+    route = Route(square_mission(side_m=5.0, height_m=5.0), tm, reached_m=0.3, settled_m_s=0.5, max_lead_m=2.0)
+    refs = route.references()
+    assert refs is not None and len(refs) == 5  # take-off and the 4 corners; the landing item ends the flying
+    route.begin()
+    assert route.waypoint == 1 and route.target_m is not None and np.allclose(route.target_m, [5.0, 0.0, 5.0])
+    assert np.allclose(route.steer(tm.position_m), [2.0, 0.0, 5.0])  # 2 m ahead along the leg, not the corner
+    assert route.target_yaw == 0.5
+    moving = np.array([5.0, 0.0, 5.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert route.advance(moving) is None  # at the corner, but not settled
+    reached = []
+    for corner in refs[1:]:
+        x = np.concatenate([corner, np.zeros(6)])
+        step = route.advance(x)
+        assert step is not None
+        reached.append((step.index, step.last))
+    assert reached == [(1, False), (2, False), (3, False), (4, True)]
+
+
+def test_the_route_restarts_its_leg_where_the_vehicle_is() -> None:
+    tm = _telemetry_at((0.0, 0.0, 4.0))
+    route = Route(leg_mission(10.0, 4.0), tm, reached_m=0.3, settled_m_s=0.5, max_lead_m=2.0)
+    route.begin()
+    tm.position_m = np.array([3.0, 2.0, 4.0])  # pushed off the line during a hold
+    route.retarget()
+    assert route.leg_start_m is not None and np.allclose(route.leg_start_m, [3.0, 2.0, 4.0])
+    assert route.target_m is not None and np.allclose(route.target_m, [10.0, 0.0, 4.0], atol=1e-6)
+
+
+def test_without_a_mission_the_route_holds_where_the_vehicle_is() -> None:
+    tm = _telemetry_at((1.0, 2.0, 3.0))
+    route = Route(None, tm, reached_m=0.3, settled_m_s=0.5, max_lead_m=2.0)
+    route.begin()
+    assert route.references() is None and route.waypoint == 0
+    assert route.target_m is not None and np.allclose(route.target_m, [1.0, 2.0, 3.0])
+    assert route.advance(np.zeros(9)) is None and route.in_fence(np.array([[1e6, 0.0, 0.0]]))
+
+
+def test_the_route_s_fence_is_the_mission_s() -> None:
+    fence = Fence(circles=((DEFAULT_HOME[:2], 20.0),))
+    route = Route(leg_mission(10.0, 4.0, fence=fence), _telemetry_at((0.0, 0.0, 4.0)), 0.3, 0.5, 2.0)
+    assert route.has_fence()
+    assert route.in_fence(np.array([[10.0, 0.0, 4.0], [0.0, 19.0, 4.0]]))
+    assert not route.in_fence(np.array([[10.0, 0.0, 4.0], [0.0, 21.0, 4.0]]))
+
+
+def test_the_load_cell_is_believed_only_fresh_and_plausible() -> None:
+    config = Config()
+    config = config.model_copy(update={"daemon": config.daemon.model_copy(
+        update={"tension_value_name": "LOADCELL", "tension_max_age_s": 0.5})})
+    tension = Tension(config)
+    weight = config.cable.load_mass_kg * GRAVITY
+    assert tension.now({}, 10.0) == (weight, "config (no load cell reading)")
+    assert tension.now({"LOADCELL": (6.0, 9.9)}, 10.0) == (6.0, "load cell")
+    assert tension.now({"LOADCELL": (6.0, 9.0)}, 10.0)[1] == "config (load cell stale)"
+    assert tension.now({"LOADCELL": (-1.0, 9.9)}, 10.0)[1] == "config (load cell implausible)"  # slack
+    assert tension.now({"LOADCELL": (6.0 * weight, 9.9)}, 10.0)[1] == "config (load cell implausible)"  # a snag
+    assert Tension(Config()).now({"LOADCELL": (6.0, 9.9)}, 10.0) == (weight, "config")  # no load cell set up
