@@ -419,7 +419,7 @@ def record_from_camera(camera: Any, out: Path, duration_s: float, max_bytes: int
 
 def events_view(args: argparse.Namespace) -> int:
     """cableflight events view FILE --at T --out PNG: the window ending T s after the first event."""
-    from cableflight.events.view import plot_window, window_stages
+    from cableflight.estimation.view import plot_window, window_stages
 
     recording = read_events(args.file)
     if len(recording.events) == 0:
