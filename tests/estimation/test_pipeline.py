@@ -251,11 +251,11 @@ def test_an_end_last_seen_off_the_line_does_not_hold_the_reference_back() -> Non
     # On the line, the same shortfall (30 px in 5 ms) is a fall back.
     est = CableEstimator(Config.model_validate({}))
     line = CableLine(np.array([173.0, 260.0]), np.array([0.0, -1.0]))
-    est._last_seen, est._last_seen_us = (173.0, 120.0), 1_000_000
+    est.track.last_seen, est.track.last_seen_us = (173.0, 120.0), 1_000_000
     end_short = np.array([173.0, 150.0])
-    assert est._moved_too_far(end_short, line, 1_005_000)
-    est._last_seen = (263.0, 120.0)
-    assert not est._moved_too_far(end_short, line, 1_005_000)
+    assert est.track.moved_too_far(end_short, line, 1_005_000)
+    est.track.last_seen = (263.0, 120.0)
+    assert not est.track.moved_too_far(end_short, line, 1_005_000)
 
 
 def test_once_the_track_has_lasted_the_pendulum_predicts_where_the_cable_is() -> None:
@@ -460,4 +460,4 @@ def test_before_the_smoother_is_valid_one_short_end_does_not_move_the_gate() -> 
     assert predicted[first + 1] == pytest.approx(150.0, abs=3.0)
     assert predicted[first + 3] == pytest.approx(180.0, abs=3.0)
     # With prediction_median_of = 1 the prediction followed the short end at once (181 px).
-    assert est._median_end((0.0, 0.0), fresh=True) == (0.0, 0.0)  # a new track forgets the old ends
+    assert est.track.median_end((0.0, 0.0), fresh=True) == (0.0, 0.0)  # a new track forgets the old ends
