@@ -8,9 +8,10 @@ import numpy as np
 import numpy.typing as npt
 
 from cableflight.config import Config
-from cableflight.estimation.detection import CableDetection, select_cable, track_cable
+from cableflight.estimation.detection import CableDetection, track_cable
 from cableflight.estimation.line import CableLine
 from cableflight.estimation.measurement import CableMeasurement
+from cableflight.estimation.selection import select_cable
 from cableflight.estimation.track import CableTrack
 from cableflight.estimation.voxels import VoxelCloud, VoxelGridSpec, VoxelWindow
 

@@ -14,11 +14,10 @@ from cableflight.estimation.detection import (
     TakeOverVotes,
     _dense_end,
     _lower_end,
-    _taking_over,
-    select_cable,
     track_cable,
 )
 from cableflight.estimation.line import CableLine, fit_line_through, lower_end, lower_ends
+from cableflight.estimation.selection import _taking_over, select_cable
 from cableflight.estimation.voxels import VoxelCloud
 
 # The x axis as the cable's line, pointing towards the load.
