@@ -15,20 +15,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from cableflight.errors import ConfigError
 
-__all__ = [
-    "CableConfig",
-    "CameraConfig",
-    "Config",
-    "DavisConfig",
-    "EstimatorConfig",
-    "FailsafeConfig",
-    "MavlinkConfig",
-    "MountConfig",
-    "NmpcConfig",
-    "VehicleConfig",
-    "load_config",
-    "parse_config",
-]
+__all__ = ["CableConfig", "CameraConfig", "Config", "DaemonConfig", "DavisConfig", "EstimatorConfig", "FailsafeConfig",
+           "MavlinkConfig", "MountConfig", "NmpcConfig", "VehicleConfig", "load_config", "parse_config"]
 
 Vector3 = tuple[float, float, float]
 Matrix3 = tuple[Vector3, Vector3, Vector3]
