@@ -8,11 +8,11 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from typing import Protocol
 
 import numpy as np
 
 from cableflight.daemon.cable_feed import CableFeed
-from cableflight.daemon.control import Control
 from cableflight.daemon.flight import Flight
 from cableflight.logs import get_logger
 from cableflight.mission.failsafe import FailsafeLimits, Health, Tier, Verdict, evaluate
@@ -20,14 +20,21 @@ from cableflight.mission.states import FlightState, SafetyVerdict
 from cableflight.runtime.sd_notify import Notifier
 from cableflight.runtime.sources import EventSource
 
-__all__ = ["HealthWatch"]
+__all__ = ["ControlState", "HealthWatch"]
 
 log = get_logger("cableflight.daemon")
 HEALTH_LOG_PERIOD_S = 1.0
 
 
+class ControlState(Protocol):
+    """What the health reads of the control (daemon/control.py's Control)."""
+
+    failures_in_row: int  # NMPC failures in a row as of the last step taken
+    predicted_load_in_fence: bool  # the load along the NMPC's last plan
+
+
 class HealthWatch:
-    def __init__(self, flight: Flight, cable: CableFeed, source: EventSource, control: Control,
+    def __init__(self, flight: Flight, cable: CableFeed, source: EventSource, control: ControlState,
                  limits: FailsafeLimits, notifier: Notifier) -> None:
         self.flight, self.cable, self.source, self.control = flight, cable, source, control
         self.limits, self.notifier = limits, notifier

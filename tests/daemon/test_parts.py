@@ -4,9 +4,12 @@ the flight daemon knows nothing of the simulator."""
 from __future__ import annotations
 
 import ast
+import asyncio
 import math
 import subprocess
 import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,13 +17,23 @@ import pytest
 
 import cableflight.daemon
 from cableflight.config import Config
-from cableflight.daemon.cable_feed import CableView
+from cableflight.daemon.cable_feed import CableFeed, CableView
+from cableflight.daemon.flight import Flight
+from cableflight.daemon.health import HealthWatch
+from cableflight.daemon.operator_commands import OperatorCommands
+from cableflight.daemon.preflight import Preflight
 from cableflight.daemon.route import Route
 from cableflight.daemon.tension import GRAVITY, Tension
 from cableflight.estimation.pipeline import CableEstimate
-from cableflight.estimation.worker import TimedEstimate
+from cableflight.estimation.worker import EstimatorWorker, TimedEstimate
+from cableflight.flightlog import FlightLog
+from cableflight.mavlink.autopilot import Autopilot
 from cableflight.mavlink.telemetry import Telemetry
+from cableflight.mission.failsafe import Tier, Verdict, limits_from_config
 from cableflight.mission.plan import Fence
+from cableflight.mission.states import Event, FlightState, OperatorStart, SafetyVerdict
+from cableflight.runtime.sd_notify import Notifier
+from cableflight.runtime.sources import EventIntake
 from cableflight.sim.dry_run import DEFAULT_HOME, leg_mission, square_mission
 
 DAEMON_DIR = Path(cableflight.daemon.__file__).parent
@@ -144,3 +157,73 @@ def test_the_load_cell_is_believed_only_fresh_and_plausible() -> None:
     assert tension.now({"LOADCELL": (-1.0, 9.9)}, 10.0)[1] == "config (load cell implausible)"  # slack
     assert tension.now({"LOADCELL": (6.0 * weight, 9.9)}, 10.0)[1] == "config (load cell implausible)"  # a snag
     assert Tension(Config()).now({"LOADCELL": (6.0, 9.9)}, 10.0) == (weight, "config")  # no load cell set up
+
+
+@dataclass
+class _ControlState:
+    failures_in_row: int = 0
+    predicted_load_in_fence: bool = True
+
+
+class _StillCamera:
+    """A camera that reports itself streaming (the event source is a device; only its health is read here)."""
+
+    name = "still"
+
+    def healthy(self) -> bool:
+        return True
+
+    def describe(self) -> dict[str, object]:
+        return {}
+
+
+@pytest.fixture
+def flight_parts(tmp_path: Path) -> Iterator[tuple[Flight, CableFeed, list[Event]]]:
+    config = Config()
+    applied: list[Event] = []
+    flightlog = FlightLog(tmp_path / "logs")
+    flight = Flight(config, None, Autopilot("tcp:127.0.0.1:9"), flightlog, applied.append)
+    worker = EstimatorWorker(config)  # never started: the estimator is down
+    cable = CableFeed(worker, EventIntake(worker), _StillCamera(), flightlog, quality_window=20)  # type: ignore[arg-type]
+    yield flight, cable, applied
+    worker.close()
+    flightlog.close()
+
+
+def test_health_says_why_and_tells_the_state_machine_once_per_tier_and_state(
+        flight_parts: tuple[Flight, CableFeed, list[Event]]) -> None:
+    flight, cable, applied = flight_parts
+    control = _ControlState()
+    health = HealthWatch(flight, cable, _StillCamera(), control, limits_from_config(flight.config.failsafe),  # type: ignore[arg-type]
+                         Notifier())
+    health.check(100.0)
+    assert health.verdict == Verdict(Tier.HOLD, "estimator down for inf s")  # no estimate ever, the worker down
+    health.check(100.1)
+    assert len(applied) == 1  # the same tier in the same state: said once
+    flight.state = FlightState.ACTIVE
+    health.check(100.2)
+    assert len(applied) == 2 and applied[-1] == SafetyVerdict(health.verdict)  # a new state hears it again
+    control.failures_in_row = 5
+    control.predicted_load_in_fence = False
+    assert not health.health(100.3).predicted_load_in_fence and health.health(100.3).nmpc_failures_in_row == 5
+
+
+def test_the_operator_is_told_why_a_start_is_refused(flight_parts: tuple[Flight, CableFeed, list[Event]]) -> None:
+    asyncio.run(_operator_start(*flight_parts))
+
+
+async def _operator_start(flight: Flight, cable: CableFeed, applied: list[Event]) -> None:
+    route = Route(None, flight.ap.telemetry, 0.3, 0.5, 2.0)
+    limits = limits_from_config(flight.config.failsafe)
+    preflight = Preflight(flight, route, cable.view, cable.intake, limits, auto_start=False)
+    health = HealthWatch(flight, cable, _StillCamera(), _ControlState(), limits, Notifier())  # type: ignore[arg-type]
+    operator = OperatorCommands(flight, preflight, health, route, cable.intake)
+    flight.state, preflight.reason = FlightState.CONNECTED, "GUID_TIMEOUT is 10 s, at most 3 s"
+    reply = await operator("start")
+    assert reply == {"ok": False, "error": "cannot start in state connected (preflight: GUID_TIMEOUT is 10 s, "
+                                           "at most 3 s)"} and not applied
+    flight.state = FlightState.READY
+    assert (await operator("start"))["ok"] is False  # the state machine (here: a list) did not move on
+    assert applied == [OperatorStart()]
+    status = await operator("status")
+    assert status["ok"] and status["state"] == "ready" and status["preflight"].startswith("GUID_TIMEOUT")
