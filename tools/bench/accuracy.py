@@ -2,7 +2,7 @@
 
 Usage:
     python tools/bench/accuracy.py [--duration S] [--seeds 1 2 3] [--scenes indoor outdoor]
-                                   [--cache DIR] [--no-append]
+                                   [--detectors pencil] [--cache DIR] [--no-append]
     python tools/bench/accuracy.py --matrix [--cells PATTERN ...] [--seeds 101 102]
                                    [--detectors pencil rules] [--cache DIR] [--no-append]
 
@@ -44,21 +44,24 @@ def main() -> int:
     parser.add_argument("--matrix", action="store_true", help="score the scene matrix (see matrix.py)")
     parser.add_argument("--cells", nargs="+", default=["*"], metavar="PATTERN",
                         help=f"matrix cells by shell pattern, of: {', '.join(CELLS)}")
-    parser.add_argument("--detectors", nargs="+", choices=("pencil", "rules"), default=["pencil", "rules"])
+    parser.add_argument("--detectors", nargs="+", choices=("pencil", "rules"),
+                        help="each scored on the same recordings (default: both with --matrix, else the config's)")
     args = parser.parse_args()
     if args.matrix:
-        return run_matrix(args.cells, args.seeds, args.detectors, args.duration, args.cache, not args.no_append)
+        return run_matrix(args.cells, args.seeds, args.detectors or ["pencil", "rules"], args.duration, args.cache,
+                          not args.no_append)
     rows: list[tuple[str, Accuracy]] = []
     rates: list[str] = []
     with tempfile.TemporaryDirectory() as work:
         for name in args.scenes:
             for seed in args.seeds:
                 root = args.cache if args.cache is not None else Path(work)
-                score, rate = score_recording(cached_recording(name, seed, args.duration, root,
-                                                               partial(make_scene, name)))
-                rows.append((f"{name} seed {seed}", score))
+                recording = cached_recording(name, seed, args.duration, root, partial(make_scene, name))
+                for detector in args.detectors or [None]:
+                    score, rate = score_recording(recording, detector)
+                    rows.append((f"{name} seed {seed}" + (f" {detector}" if detector else ""), score))
+                    print(format_accuracy(rows[-1:]).splitlines()[-1], flush=True)
                 rates.append(f"{name} seed {seed}: {rate / 1e6:.2f} Mev/s")
-                print(format_accuracy(rows[-1:]).splitlines()[-1], flush=True)
     text = format_accuracy(rows)
     print(text)
     if not args.no_append:
