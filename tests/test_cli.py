@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from cableflight.cli import main
+from tests.mission.items import same_items
 
 
 @pytest.fixture(scope="module")
@@ -187,6 +188,11 @@ def test_mission_upload_and_download_against_a_simulated_vehicle(tmp_path: Path,
 
         back, sent = read_mission(tmp_path / "back.plan"), read_mission(root / "missions" / "square-5m.plan")
         assert back.items == sent.items and back.home == sent.home
+        # Any item a ground station writes goes up and comes back as written (DO_ items, unset params).
+        survey = root / "tests" / "data" / "survey-camera.plan"
+        assert main(["mission", "upload", str(survey), "--connect", url]) == 0
+        assert main(["mission", "download", str(tmp_path / "survey.waypoints"), "--connect", url]) == 0
+        assert same_items(read_mission(tmp_path / "survey.waypoints").items, read_mission(survey).items)
         assert main(["mission", "upload", str(root / "missions" / "nope.plan"), "--connect", url]) == 1
         assert "mission file not found" in capsys.readouterr().err
     finally:

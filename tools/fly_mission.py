@@ -32,7 +32,7 @@ from cableflight.errors import CableflightError
 from cableflight.mavlink.attitude_target import AttitudeTarget
 from cableflight.mavlink.autopilot import Autopilot
 from cableflight.mavlink.mission_transfer import upload_mission
-from cableflight.mission.files import read_mission
+from cableflight.mission.files import read_flight_mission
 
 REACHED_M, SETTLED_M_S = 0.3, 0.3
 LEG_TIMEOUT_SIM_S = 60.0
@@ -40,7 +40,7 @@ LEG_TIMEOUT_SIM_S = 60.0
 
 async def fly(mission_path: Path, url: str, config: Config, max_rate_hz: float = 100.0) -> dict[str, object]:
     config = config.model_copy(update={"vehicle": config.vehicle.model_copy(update={"hover_learns_load": True})})
-    mission = read_mission(mission_path)
+    mission = read_flight_mission(mission_path)
     references = mission.reference_points()
     ap = Autopilot(url, request_cable_truth=True, max_rate_hz=max_rate_hz)
     nmpc = make_nmpc(config.nmpc.backend, spec_from_config(config))

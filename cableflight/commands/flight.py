@@ -41,21 +41,27 @@ def sitl(args: argparse.Namespace) -> int:
 
 
 def mission_show(args: argparse.Namespace) -> int:
-    """cableflight mission show: the items, the NMPC's reference points and the fence of a mission file."""
+    """cableflight mission show: the items and what the daemon does with each, the NMPC's reference points
+    and the fence of a mission file."""
     from cableflight.mission.files import read_mission
-    from cableflight.mission.plan import COMMAND_NAMES
+    from cableflight.mission.flyable import check_flyable, plan_items
 
     mission = read_mission(args.file)
     print(f"home: {mission.home[0]:.7f}, {mission.home[1]:.7f}, {mission.home[2]:.1f} m AMSL")
-    print(f"{'seq':>4} {'command':<22}{'frame':>6}{'lat':>14}{'lon':>14}{'alt m':>8}")
-    for item in mission.items:
-        print(f"{item.seq:>4} {COMMAND_NAMES[item.command]:<22}{item.frame:>6}{item.x:>14.7f}{item.y:>14.7f}"
-              f"{item.z:>8.1f}")
+    print(f"{'seq':>4} {'command':<26}{'frame':>6}{'lat':>14}{'lon':>14}{'alt m':>8}  cableflight")
+    for item, planned in zip(mission.items, plan_items(mission), strict=True):
+        print(f"{item.seq:>4} {planned.command:<26}{item.frame:>6}{item.x:>14.7f}{item.y:>14.7f}{item.z:>8.1f}  "
+              f"{planned.verdict}: {planned.why}")
     print("\nreference points (ENU from home, m):")
     for i, (e, n, u) in enumerate(mission.reference_points(), start=1):
         print(f"{i:>4} east {e:8.2f}  north {n:8.2f}  up {u:6.2f}")
     fence = mission.fence
     print(f"\ngeofence: {len(fence.polygons)} polygon(s), {len(fence.circles)} circle(s)")
+    try:
+        check_flyable(mission, str(args.file))
+        print("\ncableflight fly can fly it")
+    except CableflightError as exc:
+        print(f"\ncableflight fly refuses it: {exc}")
     return 0
 
 
@@ -133,11 +139,11 @@ def fly(args: argparse.Namespace) -> int:
     import signal
 
     from cableflight.daemon import Daemon
-    from cableflight.mission.files import read_mission
+    from cableflight.mission.files import read_flight_mission
 
     config = load_config(args.config)
     mission_file = args.mission or config.daemon.mission_file
-    mission = read_mission(mission_file) if mission_file else None
+    mission = read_flight_mission(mission_file) if mission_file else None
 
     async def main() -> None:
         daemon = Daemon(config, mission, connect=args.connect, auto_start=args.auto_start)
@@ -152,11 +158,11 @@ def fly(args: argparse.Namespace) -> int:
 
 def sim(args: argparse.Namespace) -> int:
     """cableflight sim: simulated vehicle + simulated camera + the real daemon; prints the report's summary."""
-    from cableflight.mission.files import read_mission
+    from cableflight.mission.files import read_flight_mission
     from cableflight.sim.dry_run import DryRun, dry_run_config, square_mission
 
     config = load_config(args.config) if args.config else dry_run_config()
-    mission = read_mission(args.mission) if args.mission else square_mission()
+    mission = read_flight_mission(args.mission) if args.mission else square_mission()
     sitl_args = ("--wind", str(args.wind), "--gust", str(args.gust))
     summary = DryRun(config, mission, args.out, args.timeout, sitl_args).run()
     print(json.dumps({k: v for k, v in summary.items() if k != "transitions"}, indent=2))

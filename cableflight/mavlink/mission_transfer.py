@@ -3,10 +3,12 @@
 Upload: MISSION_COUNT, then the autopilot asks for each item (MISSION_REQUEST_INT) and ends with a
 MISSION_ACK whose result is reported by name. Download: MISSION_REQUEST_LIST, MISSION_COUNT, then we ask
 for each item. A lost frame on either side is covered by repeating our last message after a timeout.
+Items go as written: any command and frame, NaN params, x and y scaled as the frame has them.
 """
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -20,6 +22,8 @@ __all__ = ["MissionTransferError", "clear_mission", "download_mission", "upload_
 Message = Any
 ITEM_TIMEOUT_S = 1.5
 RETRIES = 5
+STORAGE_WAITS = 10  # NO_SPACE answers to the count waited out, STORAGE_WAIT_S apart (see upload_mission)
+STORAGE_WAIT_S = 1.0
 _RESULTS = {k: v.name.removeprefix("MAV_MISSION_") for k, v in mav.enums["MAV_MISSION_RESULT"].items()}
 
 
@@ -28,19 +32,31 @@ class MissionTransferError(CableflightError):
 
 
 def _item_message(link: MavLink, item: MissionItem, mission_type: int) -> Message:
+    scale = _xy_scale(item.frame, item.command)
     return mav.MAVLink_mission_item_int_message(
         link.target_system, link.target_component, item.seq, item.frame, item.command, int(item.current),
         int(item.autocontinue), item.param1, item.param2, item.param3, item.param4,
-        round(item.x * 1e7) if _is_global(item.frame) else round(item.x),
-        round(item.y * 1e7) if _is_global(item.frame) else round(item.y), float(item.z), mission_type)
+        round(item.x * scale), round(item.y * scale), float(item.z), mission_type)
 
 
-def _is_global(frame: int) -> bool:
-    return frame in (0, 3, 5, 6, 10, 11)
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})  # x, y: degrees * 1e7
+LOCAL_FRAMES = frozenset({1, 4, 7, 8, 9, 12, 20, 21})  # x, y: metres * 1e4
+# Commands whose x, y are a place; every other command's are its param5 and param6, sent as they are (ArduPilot
+# gives a DO_DIGICAM_CONTROL back in frame 0 with its param5 in x unscaled, whatever frame it was sent in).
+PLACED_COMMANDS = frozenset({*range(16, 100), mav.MAV_CMD_DO_SET_HOME, mav.MAV_CMD_DO_LAND_START,
+                             mav.MAV_CMD_DO_REPOSITION, mav.MAV_CMD_DO_SET_ROI_LOCATION, mav.MAV_CMD_DO_SET_ROI,
+                             *range(5000, 5200)})  # and the fence's and rally points' items
+
+
+def _xy_scale(frame: int, command: int) -> float:
+    """MISSION_ITEM_INT's x and y as the frame and the command have them."""
+    if command not in PLACED_COMMANDS:
+        return 1.0
+    return 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
 
 
 def _item_from(msg: Message) -> MissionItem:
-    scale = 1e7 if _is_global(msg.frame) else 1.0
+    scale = _xy_scale(msg.frame, msg.command)
     return MissionItem(int(msg.seq), int(msg.frame), int(msg.command), msg.param1, msg.param2, msg.param3,
                        msg.param4, msg.x / scale, msg.y / scale, float(msg.z), bool(msg.current),
                        bool(msg.autocontinue))
@@ -55,7 +71,7 @@ async def upload_mission(link: MavLink, items: list[MissionItem], mission_type: 
     """Replace the autopilot's mission (item 0 = home first) with `items`."""
     count = mav.MAVLink_mission_count_message(link.target_system, link.target_component, len(items), mission_type)
     last: Message = count
-    retries = 0
+    retries = no_space = 0
     while True:
         waiter = link.expect(lambda m: (_from_autopilot(link, m, "MISSION_REQUEST_INT")
                                         or _from_autopilot(link, m, "MISSION_REQUEST")
@@ -70,6 +86,12 @@ async def upload_mission(link: MavLink, items: list[MissionItem], mission_type: 
             continue
         retries = 0
         if answer.get_type() == "MISSION_ACK":
+            if answer.type == mav.MAV_MISSION_NO_SPACE and last is count and no_space < STORAGE_WAITS:
+                # ArduPilot answers the count with NO_SPACE until its mission storage is up, for seconds
+                # after boot; a mission that is too large is still refused after the waits.
+                no_space += 1
+                await asyncio.sleep(STORAGE_WAIT_S)
+                continue
             if answer.type != mav.MAV_MISSION_ACCEPTED:
                 raise MissionTransferError(f"mission upload refused: {_RESULTS.get(answer.type, answer.type)}")
             return

@@ -1,5 +1,9 @@
 """Mission files as users have them: QGC WPL 110 (`.waypoints`, MAVProxy/Mission Planner) and
-QGroundControl `.plan` (JSON, with home and geofence). Read, validated, written back.
+QGroundControl `.plan` (JSON, with home and geofence). Read, checked, written back.
+
+`read_mission` keeps every item as written (any command and frame; a param QGC leaves unset, `null` in
+a .plan or `nan` in a .waypoints, stays NaN), for upload, download and show; `read_flight_mission` also
+checks that the daemon can fly it (flyable.py).
 """
 
 from __future__ import annotations
@@ -9,16 +13,25 @@ import math
 from pathlib import Path
 from typing import Any
 
-from cableflight.mission.plan import Fence, Mission, MissionError, MissionItem, MissionLimits, validate
+from cableflight.mission.flyable import MissionLimits, check_flyable
+from cableflight.mission.plan import Fence, Mission, MissionError, MissionItem, check_structure
 
-__all__ = ["read_mission", "write_plan", "write_waypoints"]
+__all__ = ["read_flight_mission", "read_mission", "write_plan", "write_waypoints"]
 
 WPL_HEADER = "QGC WPL 110"
 _WPL_FIELDS = 12
 
 
-def read_mission(path: str | Path, limits: MissionLimits | None = None) -> Mission:
-    """A .waypoints or .plan file (told apart by content), validated; MissionError names file and line/item."""
+def read_flight_mission(path: str | Path, limits: MissionLimits | None = None) -> Mission:
+    """A mission file the daemon can fly (flyable.py); MissionError names the file and the item."""
+    mission = read_mission(path)
+    check_flyable(mission, str(path), limits)
+    return mission
+
+
+def read_mission(path: str | Path) -> Mission:
+    """A .waypoints or .plan file (told apart by content), every item kept; MissionError names file and
+    line/item."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -32,7 +45,7 @@ def read_mission(path: str | Path, limits: MissionLimits | None = None) -> Missi
         mission = _parse_plan(text, str(p))
     else:
         raise MissionError(f"{p}: not a mission file (neither '{WPL_HEADER}' nor a QGroundControl .plan)")
-    validate(mission, str(p), limits)
+    check_structure(mission, str(p))
     return mission
 
 
@@ -51,8 +64,9 @@ def _parse_wpl(text: str, source: str) -> Mission:
             autocontinue = int(fields[11])
         except ValueError:
             raise MissionError(f"{source}: line {lineno}: not a number in {line.strip()!r}") from None
-        if not all(math.isfinite(v) for v in (p1, p2, p3, p4, lat, lon, alt)):
-            raise MissionError(f"{source}: line {lineno}: NaN or infinite value")
+        if not all(math.isfinite(v) for v in (lat, lon, alt)) or any(math.isinf(v) for v in (p1, p2, p3, p4)):
+            raise MissionError(f"{source}: line {lineno}: latitude, longitude and altitude must be numbers, "
+                               "params numbers or nan")
         if seq == 0:
             home = (lat, lon, alt)
             continue
@@ -88,7 +102,9 @@ def _plan_item(raw: Any, seq: int, source: str) -> MissionItem:
     if not (isinstance(params, list) and len(params) == 7):
         raise MissionError(f"{where}: params must hold 7 values")
     try:
-        values = [0.0 if v is None else float(v) for v in params]
+        # QGC writes an unset param (NaN) as null; unset in the position it means 0.
+        values = [math.nan if v is None else float(v) for v in params[:4]] + [
+            0.0 if v is None else float(v) for v in params[4:]]
         command, frame = int(raw["command"]), int(raw["frame"])
     except (KeyError, TypeError, ValueError):
         raise MissionError(f"{where}: command, frame and params must be numbers") from None
@@ -126,7 +142,8 @@ def write_plan(mission: Mission, path: str | Path) -> None:
     """A QGroundControl plan: mission with home, and the geofence."""
     items = [{"type": "SimpleItem", "autoContinue": item.autocontinue, "command": item.command,
               "doJumpId": item.seq, "frame": item.frame,
-              "params": [item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z]}
+              "params": [_json_number(v) for v in (item.param1, item.param2, item.param3, item.param4, item.x, item.y,
+                                                   item.z)]}
              for item in mission.items]
     fence = {"version": 2, "circles": [{"circle": {"center": list(c), "radius": r}, "inclusion": True, "version": 1}
                                        for c, r in mission.fence.circles],
@@ -136,7 +153,12 @@ def write_plan(mission: Mission, path: str | Path) -> None:
            "mission": {"version": 2, "firmwareType": 3, "vehicleType": 2, "cruiseSpeed": 5, "hoverSpeed": 2,
                        "plannedHomePosition": list(mission.home), "items": items},
            "geoFence": fence, "rallyPoints": {"version": 2, "points": []}}
-    Path(path).write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    Path(path).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def _json_number(v: float) -> float | None:
+    """NaN as QGC writes it (null): JSON has no NaN."""
+    return None if math.isnan(v) else v
 
 
 def _fmt(v: float | int) -> str:

@@ -7,6 +7,7 @@ relative to home.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,23 +16,12 @@ import numpy.typing as npt
 from cableflight.errors import CableflightError
 from cableflight.mission.geodesy import enu_from_geodetic
 
-__all__ = [
-    "COMMAND_NAMES",
-    "Fence",
-    "Mission",
-    "MissionError",
-    "MissionItem",
-    "MissionLimits",
-    "validate",
-]
+__all__ = ["Fence", "Mission", "MissionError", "MissionItem", "check_structure"]
 
 FloatArray = npt.NDArray[np.float64]
 
-# MAV_CMD values of the commands a cable mission may hold.
-NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 16, 19, 20, 21, 22, 178
-COMMAND_NAMES = {NAV_WAYPOINT: "NAV_WAYPOINT", NAV_LOITER_TIME: "NAV_LOITER_TIME",
-                 NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH", NAV_LAND: "NAV_LAND", NAV_TAKEOFF: "NAV_TAKEOFF",
-                 DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
+# MAV_CMD values of the navigation commands the daemon flies (flyable.py), and those with a position.
+NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 16, 19, 20, 21, 22
 NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_TAKEOFF, NAV_LAND})
 # MAV_FRAME values: altitude above mean sea level, above home, and the frame of DO_ items.
 FRAME_GLOBAL, FRAME_MISSION, FRAME_GLOBAL_RELATIVE_ALT = 0, 2, 3
@@ -121,52 +111,20 @@ class Mission:
         return np.array(points).reshape(-1, 3)
 
 
-@dataclass(frozen=True, slots=True)
-class MissionLimits:
-    """What a cable mission may ask: a ceiling, a radius from home, the commands the daemon flies."""
-
-    max_altitude_m: float = 120.0  # above home; the usual regulatory ceiling
-    min_altitude_m: float = 2.0  # a waypoint lower would drag the load on the ground
-    max_distance_m: float = 1000.0  # from home; keeps the flight within radio and visual range
-
-
-def validate(mission: Mission, source: str, limits: MissionLimits | None = None) -> None:
-    """Raise MissionError naming `source` and the item when the mission cannot be flown as written."""
-    lim = limits or MissionLimits()
+def check_structure(mission: Mission, source: str) -> None:
+    """Raise MissionError naming `source` and the item when the mission is not one an autopilot can store:
+    no valid home, items out of sequence, none at all, a position that is not a number. Any command and
+    frame is kept as written (what the daemon itself flies is flyable.py's to say)."""
     lat, lon, _ = mission.home
     if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or (lat, lon) == (0.0, 0.0):
         raise MissionError(f"{source}: home: no valid position ({lat}, {lon})")
+    if not mission.items:
+        raise MissionError(f"{source}: the mission has no items")
     for i, item in enumerate(mission.items, start=1):
         where = f"{source}: item {item.seq}"
         if item.seq != i:
             raise MissionError(f"{where}: sequence number {item.seq}, expected {i}")
-        if item.command not in COMMAND_NAMES:
-            raise MissionError(f"{where}: command {item.command} is not supported "
-                               f"(supported: {', '.join(sorted(COMMAND_NAMES.values()))})")
-        if item.command in NAV_COMMANDS | {NAV_RETURN_TO_LAUNCH}:
-            _check_nav_item(mission, item, where, lim)
-    if not mission.items:
-        raise MissionError(f"{source}: the mission has no items")
-    points = mission.reference_points()
-    if len(points) and (mission.fence.polygons or mission.fence.circles):
-        outside = ~mission.fence.contains_enu(points, mission.home)
-        if outside.any():
-            raise MissionError(f"{source}: waypoint {int(np.argmax(outside)) + 1} lies outside the geofence")
-
-
-def _check_nav_item(mission: Mission, item: MissionItem, where: str, lim: MissionLimits) -> None:
-    if item.command == NAV_RETURN_TO_LAUNCH:
-        return
-    if item.frame not in GLOBAL_FRAMES | RELATIVE_FRAMES:
-        raise MissionError(f"{where}: frame {item.frame} is not a global frame (use 3, relative to home)")
-    if not (-90.0 <= item.x <= 90.0 and -180.0 <= item.y <= 180.0):
-        raise MissionError(f"{where}: latitude/longitude out of range ({item.x}, {item.y})")
-    rel = item.z - mission.home[2] if item.frame in GLOBAL_FRAMES else item.z
-    if item.command != NAV_LAND and not (lim.min_altitude_m <= rel <= lim.max_altitude_m):
-        raise MissionError(f"{where}: altitude {rel:.1f} m above home, allowed {lim.min_altitude_m:g}-"
-                           f"{lim.max_altitude_m:g} m")
-    if (item.x, item.y) != (0.0, 0.0):
-        east, north, _ = enu_from_geodetic(item.x, item.y, mission.home[2], mission.home)
-        distance = float(np.hypot(east, north))
-        if distance > lim.max_distance_m:
-            raise MissionError(f"{where}: {distance:.0f} m from home, allowed {lim.max_distance_m:g} m")
+        if not 0 <= item.command <= 0xFFFF or not 0 <= item.frame <= 0xFF:
+            raise MissionError(f"{where}: command {item.command} / frame {item.frame} do not fit a mission item")
+        if not all(math.isfinite(v) for v in (item.x, item.y, item.z)):
+            raise MissionError(f"{where}: latitude, longitude and altitude must be numbers")

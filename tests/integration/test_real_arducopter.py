@@ -14,8 +14,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from cableflight.cli import main
 from cableflight.daemon.preflight import AUDITED_PARAMS
 from cableflight.mavlink.autopilot import Autopilot
+from cableflight.mission.files import read_mission
 from cableflight.mission.preflight import PreflightSnapshot, check
 from cableflight.sim.dry_run import stop_process
 
@@ -48,6 +50,21 @@ def _arducopter(run_dir: Path) -> Iterator[int]:
         yield 5760 + 10 * instance
     finally:
         stop_process(proc, 10.0)
+
+
+async def _booted(port: int) -> None:
+    """Until the autopilot has answered the daemon's set-up and knows its home (a GPS fix: ArduPilot keeps
+    home as the mission's item 0, and gives 0, 0 back before it has one)."""
+    ap = Autopilot(f"tcp:127.0.0.1:{port}")
+    async with asyncio.TaskGroup() as tg:
+        task = tg.create_task(ap.run())
+        try:
+            async with asyncio.timeout(120):
+                await ap.configured.wait()
+                while ap.telemetry.home is None:
+                    await asyncio.sleep(0.2)
+        finally:
+            task.cancel()
 
 
 def _snapshot(params: dict[str, float], vehicle_type: int) -> PreflightSnapshot:
@@ -85,3 +102,25 @@ def test_real_arducopter_gives_every_audited_parameter_and_is_refused_in_thrust_
     refused = check(after)
     assert refused.problems == ["GUID_OPTIONS is 8: bit 3 reads the thrust field as thrust, but the daemon commands "
                                 "a climb rate; set GUID_OPTIONS = 0"]
+
+
+def test_real_arducopter_stores_every_item_a_ground_station_writes(tmp_path: Path) -> None:
+    """DO_ items, a condition, unset params: ArduPilot takes them all (it flies them in AUTO) and gives them
+    back; the daemon's upload sends them unchanged."""
+    survey = Path(__file__).resolve().parents[1] / "data" / "survey-camera.plan"
+    sent = read_mission(survey)
+    with _arducopter(tmp_path) as port:
+        url = f"tcp:127.0.0.1:{port}"
+        asyncio.run(_booted(port))
+        assert main(["mission", "upload", str(survey), "--connect", url, "--timeout", "60"]) == 0
+        assert main(["mission", "download", str(tmp_path / "back.plan"), "--connect", url, "--timeout", "60"]) == 0
+    back = read_mission(tmp_path / "back.plan")
+    assert [(i.seq, i.command) for i in back.items] == [(i.seq, i.command) for i in sent.items]
+    for got, want in zip(back.items, sent.items, strict=True):
+        # ArduPilot keeps each command's own fields (a DO_SET_SERVO's channel and PWM, a DO_DIGICAM_CONTROL's
+        # shutter in param5, a waypoint's place to its 1e-7 degrees; DO_ items come back in frame 0).
+        assert abs(got.x - want.x) < 1e-6 and abs(got.y - want.y) < 1e-6, (got, want)
+    assert back.items[3].x == 1.0  # DO_DIGICAM_CONTROL's param5: shoot
+    servo = back.items[5]
+    assert (servo.param1, servo.param2) == (9.0, 1900.0)
+    assert back.items[2].z == pytest.approx(8.0)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cableflight.mission.files import read_mission, write_plan, write_waypoints
+from cableflight.mission.files import read_flight_mission, read_mission, write_plan, write_waypoints
 from cableflight.mission.geodesy import enu_from_geodetic, geodetic_from_enu
 from cableflight.mission.plan import Fence, Mission, MissionError, MissionItem
 
@@ -67,8 +67,8 @@ def test_example_mission_is_four_references_in_a_fence() -> None:
          "a.waypoints: line 3: 6 fields"),
         ("b.waypoints", WPL_HOME + "1\t0\t3\t16\t0\t0\t0\t0\tx\t8.54\t10\t1\n",
          "b.waypoints: line 3: not a number"),
-        ("c.waypoints", WPL_HOME + "1\t0\t3\t183\t0\t0\t0\t0\t47.39\t8.54\t10\t1\n",
-         "c.waypoints: item 1: command 183 is not supported"),
+        ("c.waypoints", WPL_HOME + "1\t0\t3\t82\t0\t0\t0\t0\t47.39\t8.54\t10\t1\n",
+         "c.waypoints: item 1: NAV_SPLINE_WAYPOINT cannot be flown by cableflight"),
         ("d.waypoints", WPL_HOME + "1\t0\t3\t16\t0\t0\t0\t0\t47.39\t8.54\t500\t1\n",
          "d.waypoints: item 1: altitude 500.0 m above home"),
         ("e.waypoints", WPL_HOME + "1\t0\t3\t16\t0\t0\t0\t0\t47.5\t8.54\t10\t1\n",
@@ -84,7 +84,7 @@ def test_bad_files_name_the_line_or_item(tmp_path: Path, name: str, text: str, m
     path = tmp_path / name
     path.write_text(text)
     with pytest.raises(MissionError) as err:
-        read_mission(path)
+        read_flight_mission(path)
     assert str(err.value).startswith(str(tmp_path / message.split(":", 1)[0]))
     assert message.split(": ", 1)[1] in str(err.value)
     assert "\n" not in str(err.value)
@@ -96,4 +96,4 @@ def test_waypoint_outside_the_fence_is_refused(tmp_path: Path) -> None:
     fenced = Mission(mission.home, mission.items, Fence(polygons=(tuple((float(a), float(b)) for a, b in corners),)))
     write_plan(fenced, tmp_path / "f.plan")
     with pytest.raises(MissionError, match="waypoint 2 lies outside the geofence"):
-        read_mission(tmp_path / "f.plan")
+        read_flight_mission(tmp_path / "f.plan")
