@@ -122,6 +122,9 @@ def _add_daemon(sub: Any) -> None:
     fly.add_argument("--mission", type=Path, metavar="FILE", help="overrides [daemon] mission_file")
     fly.add_argument("--auto-start", action="store_true",
                      help="for SITL only: arm, take off and start once preflight passes (no operator)")
+    fly.add_argument("--exit-when-done", action="store_true",
+                     help="exit once the flight is DONE (landed, disarmed): for SITL and scripts; under systemd "
+                          "the daemon stays up for the next flight")
     sim = sub.add_parser("sim", help="everything simulated: vehicle, camera, the real daemon; writes a report")
     sim.add_argument("--mission", type=Path, metavar="FILE", help="default: a 5 m square at 5 m")
     sim.add_argument("--config", type=Path, metavar="CONFIG", help="default: built-in")

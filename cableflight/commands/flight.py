@@ -134,7 +134,8 @@ def _with_autopilot(url: str, timeout_s: float, job: Any) -> Any:
 
 
 def fly(args: argparse.Namespace) -> int:
-    """cableflight fly: the daemon, until SIGTERM/SIGINT (a clean stop) or a fatal error."""
+    """cableflight fly: the daemon, until SIGTERM/SIGINT (a clean stop), a fatal error, or with
+    --exit-when-done the flight's end (DONE)."""
     import asyncio
     import signal
 
@@ -146,7 +147,8 @@ def fly(args: argparse.Namespace) -> int:
     mission = read_flight_mission(mission_file) if mission_file else None
 
     async def main() -> None:
-        daemon = Daemon(config, mission, connect=args.connect, auto_start=args.auto_start)
+        daemon = Daemon(config, mission, connect=args.connect, auto_start=args.auto_start,
+                        exit_when_done=args.exit_when_done)
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, daemon.stop)

@@ -51,8 +51,9 @@ GIL_SWITCH_S = 0.0005
 class Daemon:
     def __init__(self, config: Config, mission: Mission | None = None, connect: str | None = None,
                  auto_start: bool = False, state_dir: Path | None = None, operator_socket: Path | None = None,
-                 notifier: Notifier | None = None) -> None:
+                 notifier: Notifier | None = None, exit_when_done: bool = False) -> None:
         d = config.daemon
+        self.exit_when_done = exit_when_done  # stop once DONE (fly --exit-when-done), else wait for the next
         self.state_dir = Path(state_dir or d.state_dir)
         self.flightlog = FlightLog(self.state_dir / "logs", max_bytes=d.log_max_mb << 20, sync_interval_s=math.inf,
                                    keep_bytes=d.log_keep_mb << 20)
@@ -93,6 +94,9 @@ class Daemon:
                                  event=type(event).__name__)
         for action in t.actions:
             self._act(action)
+        if t.state is FlightState.DONE and self.exit_when_done:
+            log.info("flight_done_exiting")
+            self.stop()
 
     def _act(self, action: Action) -> None:
         if action is Action.STOP_STREAMING:
