@@ -43,8 +43,9 @@ class Autopilot:
         self.request_cable_truth = request_cable_truth
         self.clock: ClockOffset | None = None
         self.configured = asyncio.Event()
-        autopilot = (self.link.target_system, self.link.target_component)
-        self.link.callbacks.append(lambda m: self.telemetry.update(m, autopilot))
+        self._autopilot_ids = (self.link.target_system, self.link.target_component)
+        self._taken = False  # whether the telemetry took the message the link is dispatching
+        self.link.callbacks.append(self._update)
         self.streaming = False
 
     async def run(self) -> None:
@@ -97,9 +98,13 @@ class Autopilot:
         return cls(config.connect, config.target_system, config.max_rate_hz, _signing_key(config.signing_key_file),
                    request_cable_truth)
 
+    def _update(self, msg: Any) -> None:
+        self._taken = self.telemetry.update(msg, self._autopilot_ids)
+
     def subscribe(self, listener: TelemetryListener) -> None:
-        """`listener(msg, telemetry)` after each message has updated the telemetry (in the link's reader)."""
-        self.link.callbacks.append(lambda m: listener(m, self.telemetry))
+        """`listener(msg, telemetry)` after each of the autopilot's messages the telemetry took (in the link's
+        reader): never another system's, never a NaN pose."""
+        self.link.callbacks.append(lambda m: listener(m, self.telemetry) if self._taken else None)
 
     def stream(self, target: AttitudeTarget) -> None:
         """Send an attitude target now (rate-limited); the caller decides whether it may."""

@@ -41,6 +41,9 @@ class CableTruth:
     theta_L_dot: float
 
 
+# Fields that must be numbers for the message to be taken.
+_FINITE = {"ATTITUDE": ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"),
+           "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"), "NAMED_VALUE_FLOAT": ("value",)}
 _CABLE_TRUTH_NAMES = frozenset({"CBL_PHI", "CBL_THT", "CBL_PHID", "CBL_THTD"})
 
 
@@ -68,6 +71,7 @@ class Telemetry:
     # Every NAMED_VALUE_FLOAT by name: (value, monotonic arrival), e.g. a load cell's tension.
     named_values: dict[str, tuple[float, float]] = field(default_factory=dict)
     _cable_parts: dict[str, float] = field(default_factory=dict)
+    rejected: int = 0  # the autopilot's messages not taken (a NaN where a number must be)
 
     @property
     def ekf_position_ok(self) -> bool:
@@ -83,16 +87,21 @@ class Telemetry:
         t = self.received_s.get(kind)
         return math.inf if t is None else (time.monotonic() if now_s is None else now_s) - t
 
-    def update(self, msg: Message, autopilot: tuple[int, int], now_s: float | None = None) -> None:
-        """Fold one message from the autopilot (system, component) into the latest values."""
+    def update(self, msg: Message, autopilot: tuple[int, int], now_s: float | None = None) -> bool:
+        """Fold one message from the autopilot (system, component) into the latest values; False when it is
+        not taken (another system's, a type not kept, a NaN where a number must be)."""
         if (msg.get_srcSystem(), msg.get_srcComponent()) != autopilot:
-            return
+            return False
         kind = msg.get_type()
         handler = getattr(self, f"_on_{kind.lower()}", None)
         if handler is None:
-            return
+            return False
+        if not all(math.isfinite(getattr(msg, name)) for name in _FINITE.get(kind, ())):
+            self.rejected += 1  # a NaN pose or cable value is no measurement: the last good one stands
+            return False
         handler(msg)
         self.received_s[kind] = time.monotonic() if now_s is None else now_s
+        return True
 
     def _on_attitude(self, m: Message) -> None:
         self.attitude_rad = np.array(euler_enu_flu_from_ned_frd(m.roll, m.pitch, m.yaw))
