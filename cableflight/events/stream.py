@@ -107,23 +107,10 @@ def _aedat4_chunks(path: Path) -> Iterator[EventArray]:
 
     with path.open("rb") as fh:
         compression, info, data_table = aedat4._header(fh, path)
-        streams = aedat4._event_streams(info)
-        while True:
-            offset = fh.tell()
-            if 0 <= data_table <= offset:
-                return
-            head = fh.read(8)
-            if len(head) < 8:
-                if head:
-                    raise InputFileError(f"{path}: truncated packet header at byte {offset}")
-                return
-            stream, size = struct.unpack("<ii", head)
-            payload = fh.read(size)
-            if len(payload) < size:
-                raise InputFileError(f"{path}: packet at byte {offset} is cut short (truncated file?)")
-            if stream in streams or not streams:
-                where = f"{path}: byte {offset}"
-                yield aedat4._packet_events(aedat4._decompress(payload, compression, where), where)
+        try:
+            yield from aedat4.iter_packets(fh, path, compression, aedat4._event_streams(info), data_table)
+        except struct.error:  # an offset inside a FlatBuffer points outside it
+            raise InputFileError(f"{path}: corrupt FlatBuffer (damaged or truncated file)") from None
 
 
 def _streamers() -> dict[str, Any]:

@@ -41,9 +41,12 @@ class CableTruth:
     theta_L_dot: float
 
 
-# Fields that must be numbers for the message to be taken.
-_FINITE = {"ATTITUDE": ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"),
-           "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"), "NAMED_VALUE_FLOAT": ("value",)}
+# Fields that must be numbers within these bounds for the message to be taken: angles within a turn, rates
+# under 100 rad/s, a position within 1,000 km of the EKF's origin, a speed under 1 km/s.
+_BOUNDS = {"ATTITUDE": {"roll": 7.0, "pitch": 7.0, "yaw": 7.0, "rollspeed": 100.0, "pitchspeed": 100.0,
+                        "yawspeed": 100.0},
+           "LOCAL_POSITION_NED": {"x": 1e6, "y": 1e6, "z": 1e6, "vx": 1e3, "vy": 1e3, "vz": 1e3},
+           "NAMED_VALUE_FLOAT": {"value": math.inf}}
 _CABLE_TRUTH_NAMES = frozenset({"CBL_PHI", "CBL_THT", "CBL_PHID", "CBL_THTD"})
 
 
@@ -89,15 +92,16 @@ class Telemetry:
 
     def update(self, msg: Message, autopilot: tuple[int, int], now_s: float | None = None) -> bool:
         """Fold one message from the autopilot (system, component) into the latest values; False when it is
-        not taken (another system's, a type not kept, a NaN where a number must be)."""
+        not taken (another system's, a type not kept, a NaN or absurd value where a number must be)."""
         if (msg.get_srcSystem(), msg.get_srcComponent()) != autopilot:
             return False
         kind = msg.get_type()
         handler = getattr(self, f"_on_{kind.lower()}", None)
         if handler is None:
             return False
-        if not all(math.isfinite(getattr(msg, name)) for name in _FINITE.get(kind, ())):
-            self.rejected += 1  # a NaN pose or cable value is no measurement: the last good one stands
+        values = ((getattr(msg, name), limit) for name, limit in _BOUNDS.get(kind, {}).items())
+        if not all(math.isfinite(value) and abs(value) <= limit for value, limit in values):
+            self.rejected += 1  # a NaN or absurd pose or cable value is no measurement: the last good one stands
             return False
         handler(msg)
         self.received_s[kind] = time.monotonic() if now_s is None else now_s

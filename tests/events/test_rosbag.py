@@ -35,7 +35,7 @@ def test_a_damaged_bag_is_one_line(tmp_path: Path) -> None:
     write_events(path, _events(1000), 346, 260)
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(InputFileError, match=r"e.bag: cannot read the bag"):
+    with pytest.raises(InputFileError, match=r"e.bag: (cannot read the bag|record at byte \d+: .* \(truncated\?\))"):
         read_events(path)
 
 

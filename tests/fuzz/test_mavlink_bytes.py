@@ -6,6 +6,7 @@ or ignored, never a traceback that would end the link's task."""
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterator
 from typing import Any
 
@@ -23,7 +24,7 @@ from cableflight.mavlink.autopilot import Autopilot
 from cableflight.runtime.sources import EventIntake
 from cableflight.sim.camera_source import SimCameraFeed
 
-EXAMPLES = 300
+EXAMPLES = int(os.environ.get("CABLEFLIGHT_FUZZ_EXAMPLES", "300"))  # more for a campaign (docs/reliability.md)
 # What an ArduCopter streams to the daemon and answers it with.
 MESSAGES = [mav.MAVLink_heartbeat_message, mav.MAVLink_attitude_message, mav.MAVLink_local_position_ned_message,
             mav.MAVLink_global_position_int_message, mav.MAVLink_home_position_message,
@@ -129,9 +130,9 @@ def test_the_stream_goes_on_after_the_garbage(listened: tuple[Autopilot, mav.MAV
     ap, codec = listened
     good = mav.MAVLink_attitude_message(123_000, 0.1, -0.2, 0.3, 0.0, 0.0, 0.0).pack(
         mav.MAVLink(None, srcSystem=1, srcComponent=1))
-    # A false start swallows what its length byte claims (the next frame's head with it, as pymavlink
-    # parses); the frame after is read whole.
-    _feed(ap, codec, b"\xfd\x09garbage" + bytes(good) + bytes(good))
+    # A false start swallows what its length byte claims (up to a frame's 280 bytes, the next frames' heads
+    # with it, as pymavlink parses: the fuzzing before may have left one half read); what follows is read.
+    _feed(ap, codec, b"\xfd\x09garbage" + bytes(good) * 10)
     assert np.allclose(ap.telemetry.attitude_rad[:2], [0.1, 0.2], atol=1e-6)  # FRD in NED -> FLU in ENU
     assert math.isfinite(ap.telemetry.attitude_rad[2])
 

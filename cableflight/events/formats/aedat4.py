@@ -10,8 +10,10 @@ packet. We write without a data table (position -1); DV's readers then scan the 
 
 from __future__ import annotations
 
+import os
 import re
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
@@ -28,6 +30,8 @@ _COMPRESSION_NAMES = {NONE: "NONE", LZ4: "LZ4", LZ4_HIGH: "LZ4_HIGH", ZSTD: "ZST
 _EVENT = np.dtype({"names": ["t", "x", "y", "on"], "formats": ["<i8", "<i2", "<i2", "u1"],
                    "offsets": [0, 8, 10, 12], "itemsize": 16})
 PACKET_EVENTS = 20_000
+MAX_RATIO = 255  # LZ4's largest compression ratio
+MAX_PACKET_BYTES = 256 << 20  # a decompressed packet: far above DV's few MB
 
 
 # ---- reading ---------------------------------------------------------------------------------------
@@ -56,6 +60,8 @@ def _header(fh: IO[bytes], path: Path) -> tuple[int, str, int]:
     if len(raw_len) < 4:
         raise InputFileError(f"{path}: truncated header")
     declared = struct.unpack("<I", raw_len)[0]
+    if declared > _left(fh):
+        raise InputFileError(f"{path}: truncated header (it declares {declared:,} bytes, the file has {_left(fh):,})")
     header = fh.read(declared)
     if len(header) < declared:
         raise InputFileError(f"{path}: truncated header ({len(header)} of {declared} bytes)")
@@ -86,20 +92,37 @@ def _event_streams(info: str) -> dict[int, tuple[int | None, int | None]]:
 
 
 def _decompress(payload: bytes, compression: int, where: str) -> bytes:
+    # A damaged frame may claim any size: unpack no more than a packet can hold (LZ4 packs at most 255:1;
+    # a DV packet is a few MB), and say so if it claims more.
+    limit = min(max(len(payload) * MAX_RATIO, 1 << 20), MAX_PACKET_BYTES)
     try:
         if compression in (LZ4, LZ4_HIGH):
             import lz4.frame
 
+            claimed = int(lz4.frame.get_frame_info(payload)["content_size"])
+            if claimed > limit:
+                raise InputFileError(f"{where}: a packet claims {claimed:,} bytes unpacked (damaged file?)")
             return bytes(lz4.frame.decompress(payload))
         if compression in (ZSTD, ZSTD_HIGH):
+            import io
+
             import zstandard
 
-            return bytes(zstandard.ZstdDecompressor().decompressobj().decompress(payload))
+            with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(payload)) as reader:
+                out = bytes(reader.read(limit + 1))
+            if len(out) > limit:
+                raise InputFileError(f"{where}: a packet unpacks to more than {limit:,} bytes (damaged file?)")
+            return out
     except (RuntimeError, ValueError, zstd_error()) as exc:
         raise InputFileError(f"{where}: cannot decompress ({_COMPRESSION_NAMES.get(compression)}): {exc}") from None
     if compression != NONE:
         raise InputFileError(f"{where}: unknown compression {compression}")
     return payload
+
+
+def _left(fh: IO[bytes]) -> int:
+    """Bytes from here to the end of the file: what a declared size may claim at most."""
+    return os.fstat(fh.fileno()).st_size - fh.tell()
 
 
 def zstd_error() -> type[Exception]:
@@ -137,29 +160,35 @@ def read_aedat4(path: Path) -> Recording:
 
 
 def _read(path: Path) -> Recording:
-    chunks: list[EventArray] = []
     with path.open("rb") as fh:
         compression, info, data_table = _header(fh, path)
         streams = _event_streams(info)
-        while True:
-            offset = fh.tell()
-            if 0 <= data_table <= offset:
-                break
-            head = fh.read(8)
-            if not head:
-                break
-            if len(head) < 8:
-                raise InputFileError(f"{path}: truncated packet header at byte {offset}")
-            stream, size = struct.unpack("<ii", head)
-            payload = fh.read(size)
-            if len(payload) < size:
-                raise InputFileError(f"{path}: packet at byte {offset} is cut short (truncated file?)")
-            if stream in streams or not streams:
-                chunks.append(_packet_events(_decompress(payload, compression, f"{path}: byte {offset}"),
-                                             f"{path}: byte {offset}"))
+        chunks = list(iter_packets(fh, path, compression, streams, data_table))
     width, height = next(iter(streams.values()), (None, None))
     events = np.concatenate(chunks) if chunks else np.empty(0, dtype=EVENT_DTYPE)
     return Recording(events[np.argsort(events["t"], kind="stable")], width, height, "aedat4")
+
+
+def iter_packets(fh: IO[bytes], path: Path, compression: int, streams: dict[int, tuple[int | None, int | None]],
+                 data_table: int) -> Iterator[EventArray]:
+    """The events of each packet of the event streams, in file order, from just after the header."""
+    while True:
+        offset = fh.tell()
+        if 0 <= data_table <= offset:
+            return
+        head = fh.read(8)
+        if len(head) < 8:
+            if head:
+                raise InputFileError(f"{path}: truncated packet header at byte {offset}")
+            return
+        stream, size = struct.unpack("<ii", head)
+        if not 0 <= size <= _left(fh):
+            raise InputFileError(f"{path}: packet at byte {offset} declares {size:,} bytes, the file has "
+                                 f"{_left(fh):,} (truncated file?)")
+        payload = fh.read(size)
+        if stream in streams or not streams:
+            where = f"{path}: byte {offset}"
+            yield _packet_events(_decompress(payload, compression, where), where)
 
 
 # ---- writing ---------------------------------------------------------------------------------------

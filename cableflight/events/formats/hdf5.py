@@ -31,6 +31,9 @@ def write_hdf5(path: Path, events: EventArray, width: int, height: int) -> None:
         fh.create_dataset("ms_to_idx", data=np.searchsorted(t - t_offset, ms), compression="gzip")
 
 
+MAX_EXPANSION = 100  # a dataset may unpack to this many times the file's size (DSEC's blosc gets ~5x)
+
+
 def _attr(group: h5py.Group, name: str) -> int | None:
     value = group.attrs.get(name)
     return None if value is None else int(value)
@@ -46,12 +49,18 @@ def read_hdf5(path: Path) -> Recording:
             missing = [k for k in ("x", "y", "t", "p") if k not in group]
             if missing:
                 raise InputFileError(f"{path}: HDF5 group 'events' lacks dataset(s) {missing}")
+            limit = MAX_EXPANSION * path.stat().st_size + (1 << 20)
+            for k in ("x", "y", "t", "p"):
+                data = group[k]
+                if not isinstance(data, h5py.Dataset) or data.size * data.dtype.itemsize > limit:
+                    raise InputFileError(f"{path}: events/{k} claims more data than the file can hold (damaged?)")
             cols = {k: np.asarray(group[k][()]) for k in ("x", "y", "t", "p")}
             width, height = _attr(group, "width"), _attr(group, "height")
             # DSEC keeps t relative to a t_offset (us) at the file's root.
             offset = int(np.asarray(fh["t_offset"][()])) if "t_offset" in fh else 0
-    except OSError as exc:
-        raise InputFileError(f"{path}: corrupt or truncated HDF5 file: {exc}") from None
+    # h5py reports a damaged file as any of these (a link past the end of the image: RuntimeError).
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as exc:
+        raise InputFileError(f"{path}: corrupt or truncated HDF5 file: {' '.join(str(exc).split())}") from None
     shapes = {k: v.shape for k, v in cols.items()}
     if len(set(shapes.values())) != 1 or len(shapes["t"]) != 1:
         raise InputFileError(f"{path}: events/x, y, t, p must be 1-D and of equal length, got {shapes}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import zipfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -41,7 +42,7 @@ def read_npz(path: Path) -> Recording:
                 raise InputFileError(f"{path}: not a cableflight event file: missing array(s) {missing}")
             columns = {k: data[k] for k in _COLUMNS}
             sensor = data["sensor"]
-    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as exc:
+    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError) as exc:
         raise InputFileError(f"{path}: corrupt or truncated .npz: {exc}") from None
     lengths = {k: v.shape for k, v in columns.items()}
     if len({s for s in lengths.values()}) != 1 or len(next(iter(lengths.values()))) != 1:
@@ -61,7 +62,7 @@ def npz_resolution(path: Path) -> tuple[int | None, int | None]:
     try:
         with np.load(path, allow_pickle=False) as data:
             sensor = data["sensor"] if "sensor" in data.files else None
-    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as exc:
+    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError) as exc:
         raise InputFileError(f"{path}: corrupt or truncated .npz: {exc}") from None
     return (int(sensor[0]), int(sensor[1])) if sensor is not None and sensor.shape == (2,) else (None, None)
 

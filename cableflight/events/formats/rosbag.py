@@ -40,6 +40,10 @@ def _typestore(ros2: bool) -> Any:
     return store
 
 
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+MAX_CHUNK_BYTES = 512 << 20  # a chunk unpacked: rosbag writes them around 768 kB
+
+
 def looks_like_rosbag(path: Path, head: bytes) -> bool:
     return head.startswith(b"#ROSBAG V2.0") or (path.is_dir() and (path / "metadata.yaml").exists())
 
@@ -68,6 +72,8 @@ def iter_rosbag(path: Path, size: list[int] | None = None) -> Iterator[EventArra
     from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
     is_ros2 = path.is_dir()
+    if not is_ros2:
+        _check_ros1_records(path)
     try:
         with AnyReader([path], default_typestore=_typestore(is_ros2)) as reader:
             connections = [c for c in reader.connections if c.msgtype == ARRAY_TYPE]
@@ -82,9 +88,47 @@ def iter_rosbag(path: Path, size: list[int] | None = None) -> Iterator[EventArra
                 if size is not None and not size:
                     size.extend((width, height))
                 yield events
-    except (AnyReaderError, Ros1ReaderError, Ros2ReaderError, struct.error, KeyError) as exc:
+    # A damaged bag trips rosbags in many ways besides its own errors (a header that is not UTF-8, a field
+    # of the wrong size): all are the file's fault, and named as such.
+    except (AnyReaderError, Ros1ReaderError, Ros2ReaderError, struct.error, KeyError, ValueError, IndexError,
+            OverflowError, EOFError) as exc:
         why = " ".join(str(exc).split())  # rosbags quotes YAML errors over several lines: one line here
         raise InputFileError(f"{path}: cannot read the bag: {why}") from None
+
+
+def _check_ros1_records(path: Path) -> None:
+    """Every top-level record of a ROS 1 bag (header length, header, data length, data) lies inside the
+    file, and no chunk claims to unpack to more than MAX_CHUNK_BYTES: a damaged length would have rosbags
+    allocate what it claims (700 MB for a 2 kB file, found by fuzzing)."""
+    size = path.stat().st_size
+    with path.open("rb") as fh:
+        pos = len(ROS1_MAGIC)
+        while pos < size:
+            fh.seek(pos)
+            head = fh.read(4)
+            header_len = struct.unpack("<I", head)[0] if len(head) == 4 else size
+            if pos + 8 + header_len > size:
+                raise InputFileError(f"{path}: record at byte {pos}: its header runs past the end (truncated?)")
+            header = fh.read(header_len)
+            data_len = struct.unpack("<I", fh.read(4))[0]
+            if pos + 8 + header_len + data_len > size:
+                raise InputFileError(f"{path}: record at byte {pos}: its data runs past the end (truncated?)")
+            unpacked = _header_field(header, b"size")
+            if unpacked is not None and unpacked > max(MAX_CHUNK_BYTES, data_len):
+                raise InputFileError(f"{path}: chunk at byte {pos} claims {unpacked:,} bytes unpacked (damaged?)")
+            pos += 8 + header_len + data_len
+
+
+def _header_field(header: bytes, name: bytes) -> int | None:
+    """A u32 field of a ROS 1 record header (fields: u32 length, then name=value)."""
+    at = 0
+    while at + 4 <= len(header):
+        length = struct.unpack_from("<I", header, at)[0]
+        field = header[at + 4:at + 4 + length]
+        if field.startswith(name + b"=") and len(field) == len(name) + 5:
+            return int(struct.unpack_from("<I", field, len(name) + 1)[0])
+        at += 4 + length
+    return None
 
 
 def _parse_ros1(raw: bytes, path: Path) -> tuple[int, int, EventArray]:
