@@ -7,7 +7,7 @@ import asyncio
 import contextlib
 import socket
 import subprocess
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -52,19 +52,26 @@ def _arducopter(run_dir: Path) -> Iterator[int]:
         stop_process(proc, 10.0)
 
 
-async def _booted(port: int) -> None:
-    """Until the autopilot has answered the daemon's set-up and knows its home (a GPS fix: ArduPilot keeps
-    home as the mission's item 0, and gives 0, 0 back before it has one)."""
+@contextlib.asynccontextmanager
+async def _configured(port: int, timeout_s: float = 120.0) -> AsyncIterator[Autopilot]:
+    """The autopilot, running, once it has answered the daemon's set-up; stopped after."""
     ap = Autopilot(f"tcp:127.0.0.1:{port}")
     async with asyncio.TaskGroup() as tg:
         task = tg.create_task(ap.run())
         try:
-            async with asyncio.timeout(120):
+            async with asyncio.timeout(timeout_s):
                 await ap.configured.wait()
-                while ap.telemetry.home is None:
-                    await asyncio.sleep(0.2)
+                yield ap
         finally:
             task.cancel()
+
+
+async def _booted(port: int) -> None:
+    """Until the autopilot knows its home (a GPS fix: ArduPilot keeps home as the mission's item 0, and
+    gives 0, 0 back before it has one)."""
+    async with _configured(port) as ap:
+        while ap.telemetry.home is None:
+            await asyncio.sleep(0.2)
 
 
 def _snapshot(params: dict[str, float], vehicle_type: int) -> PreflightSnapshot:
@@ -76,21 +83,14 @@ def _snapshot(params: dict[str, float], vehicle_type: int) -> PreflightSnapshot:
 
 def test_real_arducopter_gives_every_audited_parameter_and_is_refused_in_thrust_mode(tmp_path: Path) -> None:
     async def body(port: int) -> tuple[PreflightSnapshot, PreflightSnapshot]:
-        ap = Autopilot(f"tcp:127.0.0.1:{port}")
-        async with asyncio.TaskGroup() as tg:
-            task = tg.create_task(ap.run())
-            try:
-                async with asyncio.timeout(90):
-                    await ap.configured.wait()
-                    params = {name: await ap.commander.get_param(name) for name in AUDITED_PARAMS}
-                    heartbeat = ap.link.autopilot_heartbeat
-                    assert heartbeat is not None
-                    before = _snapshot(params, int(heartbeat.type))
-                    await ap.commander.set_param("GUID_OPTIONS", 8, mav.MAV_PARAM_TYPE_INT32)
-                    after = _snapshot(params | {"GUID_OPTIONS": await ap.commander.get_param("GUID_OPTIONS")},
-                                      int(heartbeat.type))
-            finally:
-                task.cancel()
+        async with _configured(port, 90.0) as ap:
+            params = {name: await ap.commander.get_param(name) for name in AUDITED_PARAMS}
+            heartbeat = ap.link.autopilot_heartbeat
+            assert heartbeat is not None
+            before = _snapshot(params, int(heartbeat.type))
+            await ap.commander.set_param("GUID_OPTIONS", 8, mav.MAV_PARAM_TYPE_INT32)
+            after = _snapshot(params | {"GUID_OPTIONS": await ap.commander.get_param("GUID_OPTIONS")},
+                              int(heartbeat.type))
         return before, after
 
     with _arducopter(tmp_path) as port:
