@@ -27,6 +27,8 @@ from cableflight.sim.dry_run import square_mission
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = int(os.environ.get("CABLEFLIGHT_FUZZ_EXAMPLES", "150"))  # more for a campaign (docs/reliability.md)
+# The default run draws the same cases every time (a green main stays green); a campaign draws afresh.
+CAMPAIGN = "CABLEFLIGHT_FUZZ_EXAMPLES" in os.environ
 MAX_PEAK_BYTES = 64 << 20  # a file of a few kB may not make the reader hold more than this
 WRITABLE = (".npz", ".h5", ".txt", ".aedat4", ".bag")
 # Headers of the formats read but not written, to mutate what follows them.
@@ -72,7 +74,7 @@ def mutated(draw: st.DrawFn, base: bytes) -> bytes:
     return bytes(data)
 
 
-@settings(max_examples=EXAMPLES * 2, deadline=None)
+@settings(max_examples=EXAMPLES * 2, deadline=None, derandomize=not CAMPAIGN)
 @given(st.lists(st.binary(max_size=300), min_size=1, max_size=5))
 def test_davis_transfers_of_any_bytes_decode_to_events_on_the_sensor(transfers: list[bytes]) -> None:
     state = DecoderState()
@@ -82,7 +84,7 @@ def test_davis_transfers_of_any_bytes_decode_to_events_on_the_sensor(transfers: 
         assert np.all(events["x"] < 346) and np.all(events["y"] < 260) and np.all(np.diff(events["t"]) >= 0)
 
 
-@settings(max_examples=EXAMPLES, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=not CAMPAIGN)
 @given(st.integers(1, 40), st.data())
 def test_a_mutated_davis_stream_never_raises(n: int, data: st.DataObject) -> None:
     t = np.arange(n, dtype=np.int64) * 37
@@ -91,7 +93,7 @@ def test_a_mutated_davis_stream_never_raises(n: int, data: st.DataObject) -> Non
     assert np.all(events["x"] < 346) and np.all(events["y"] < 260)
 
 
-@settings(max_examples=EXAMPLES, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=not CAMPAIGN)
 @given(st.sampled_from(WRITABLE + tuple(MAGIC)), st.integers(0, 30), st.data())
 def test_event_files_mutated_give_events_or_one_line(suffix: str, n: int, data: st.DataObject) -> None:
     with tempfile.TemporaryDirectory() as work:
@@ -105,7 +107,7 @@ def test_event_files_mutated_give_events_or_one_line(suffix: str, n: int, data: 
             assert np.all(np.diff(ev["t"]) >= 0), "time going backwards must be refused or sorted out"
 
 
-@settings(max_examples=EXAMPLES, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=not CAMPAIGN)
 @given(st.sampled_from([".plan", ".waypoints"]), st.data())
 def test_mission_files_mutated_give_a_mission_or_one_line(suffix: str, data: st.DataObject) -> None:
     with tempfile.TemporaryDirectory() as work:
@@ -144,7 +146,7 @@ SECTIONS = ["camera", "mount", "cable", "estimator", "vehicle", "nmpc", "mavlink
 KEYS = sorted({line.split("=")[0].strip() for line in SHIPPED.splitlines() if "=" in line and not line.startswith("#")})
 
 
-@settings(max_examples=EXAMPLES, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=not CAMPAIGN)
 @given(st.dictionaries(st.sampled_from([*SECTIONS, "nosuch"]),
                        st.dictionaries(st.sampled_from([*KEYS, "nosuch_key"]), toml_values, max_size=4), max_size=4))
 def test_config_files_of_any_values_give_a_config_or_one_line(doc: dict[str, dict[str, Any]]) -> None:
@@ -154,7 +156,7 @@ def test_config_files_of_any_values_give_a_config_or_one_line(doc: dict[str, dic
         _one_line_error_or(lambda: load_config(path))
 
 
-@settings(max_examples=EXAMPLES, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=not CAMPAIGN)
 @given(st.data())
 def test_the_shipped_config_mutated_gives_a_config_or_one_line(data: st.DataObject) -> None:
     with tempfile.TemporaryDirectory() as work:

@@ -25,6 +25,8 @@ from cableflight.runtime.sources import EventIntake
 from cableflight.sim.camera_source import SimCameraFeed
 
 EXAMPLES = int(os.environ.get("CABLEFLIGHT_FUZZ_EXAMPLES", "300"))  # more for a campaign (docs/reliability.md)
+# The default run draws the same cases every time (a green main stays green); a campaign draws afresh.
+CAMPAIGN = "CABLEFLIGHT_FUZZ_EXAMPLES" in os.environ
 # What an ArduCopter streams to the daemon and answers it with.
 MESSAGES = [mav.MAVLink_heartbeat_message, mav.MAVLink_attitude_message, mav.MAVLink_local_position_ned_message,
             mav.MAVLink_global_position_int_message, mav.MAVLink_home_position_message,
@@ -105,14 +107,16 @@ def _feed(ap: Autopilot, codec: mav.MAVLink, data: bytes) -> None:
         ap.link._dispatch(msg)  # the reader's own step, minus the socket
 
 
-@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=not CAMPAIGN,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.binary(max_size=600))
 def test_noise_is_counted_never_raised(listened: tuple[Autopilot, mav.MAVLink], data: bytes) -> None:
     ap, codec = listened
     _feed(ap, codec, data)
 
 
-@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=not CAMPAIGN,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(streams())
 def test_frames_with_any_values_and_any_damage_never_raise(listened: tuple[Autopilot, mav.MAVLink],
                                                            data: bytes) -> None:

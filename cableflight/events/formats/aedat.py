@@ -12,6 +12,7 @@ needs flipping (v2e's writer does it for a DAVIS346) is unverified, and not done
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -76,10 +77,12 @@ def iter_aedat31(path: Path) -> Iterator[EventArray]:
                 raise InputFileError(f"{path}: truncated packet header at byte {pos}")
             h = np.frombuffer(head, _PACKET_HEADER, count=1)[0]
             size = int(h["size"]) * int(h["capacity"])
-            body = fh.read(size) if size >= 0 else b""
-            if size < 0 or len(body) < size:
+            if not 0 <= size <= os.fstat(fh.fileno()).st_size - fh.tell():  # read no more than the file holds
                 raise InputFileError(f"{path}: packet at byte {pos} runs past the end of the file (truncated?)")
+            body = fh.read(size)
             if h["type"] == 1 and h["size"] == _POLARITY.itemsize:
+                if not 0 <= int(h["number"]) <= int(h["capacity"]):
+                    raise InputFileError(f"{path}: packet at byte {pos} claims more events than it holds (damaged?)")
                 yield _polarity_events(np.frombuffer(body, _POLARITY, count=int(h["number"])), int(h["ts_overflow"]))
 
 

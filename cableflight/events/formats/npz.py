@@ -42,7 +42,9 @@ def read_npz(path: Path) -> Recording:
                 raise InputFileError(f"{path}: not a cableflight event file: missing array(s) {missing}")
             columns = {k: data[k] for k in _COLUMNS}
             sensor = data["sensor"]
-    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError) as exc:
+    # zipfile names a damaged archive in many ways (an unknown method or flag: NotImplementedError; an
+    # "encrypted" entry: RuntimeError).
+    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, NotImplementedError, RuntimeError) as exc:
         raise InputFileError(f"{path}: corrupt or truncated .npz: {exc}") from None
     lengths = {k: v.shape for k, v in columns.items()}
     if len({s for s in lengths.values()}) != 1 or len(next(iter(lengths.values()))) != 1:
@@ -62,7 +64,9 @@ def npz_resolution(path: Path) -> tuple[int | None, int | None]:
     try:
         with np.load(path, allow_pickle=False) as data:
             sensor = data["sensor"] if "sensor" in data.files else None
-    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError) as exc:
+    # zipfile names a damaged archive in many ways (an unknown method or flag: NotImplementedError; an
+    # "encrypted" entry: RuntimeError).
+    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, NotImplementedError, RuntimeError) as exc:
         raise InputFileError(f"{path}: corrupt or truncated .npz: {exc}") from None
     return (int(sensor[0]), int(sensor[1])) if sensor is not None and sensor.shape == (2,) else (None, None)
 

@@ -42,6 +42,7 @@ def _typestore(ros2: bool) -> Any:
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
 MAX_CHUNK_BYTES = 512 << 20  # a chunk unpacked: rosbag writes them around 768 kB
+OP_BAG_HEADER, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 0x03, 0x05, 0x06, 0x07  # record kinds (the op field)
 
 
 def looks_like_rosbag(path: Path, head: bytes) -> bool:
@@ -91,16 +92,21 @@ def iter_rosbag(path: Path, size: list[int] | None = None) -> Iterator[EventArra
     # A damaged bag trips rosbags in many ways besides its own errors (a header that is not UTF-8, a field
     # of the wrong size): all are the file's fault, and named as such.
     except (AnyReaderError, Ros1ReaderError, Ros2ReaderError, struct.error, KeyError, ValueError, IndexError,
-            OverflowError, EOFError) as exc:
+            OverflowError, EOFError, OSError) as exc:
         why = " ".join(str(exc).split())  # rosbags quotes YAML errors over several lines: one line here
         raise InputFileError(f"{path}: cannot read the bag: {why}") from None
 
 
 def _check_ros1_records(path: Path) -> None:
     """Every top-level record of a ROS 1 bag (header length, header, data length, data) lies inside the
-    file, and no chunk claims to unpack to more than MAX_CHUNK_BYTES: a damaged length would have rosbags
-    allocate what it claims (700 MB for a 2 kB file, found by fuzzing)."""
+    file, the index and each chunk's info point at records, and no chunk claims to unpack to more than
+    MAX_CHUNK_BYTES: rosbags allocates what a length claims and seeks where the index says (700 MB and
+    1.8 GB for 2 kB files, found by fuzzing)."""
     size = path.stat().st_size
+    starts: set[int] = set()
+    counts = {OP_CHUNK: 0, OP_CONNECTION: 0}
+    pointers: list[tuple[int, int]] = []  # (record, where it points)
+    wanted = {OP_CHUNK: 0, OP_CONNECTION: 0}
     with path.open("rb") as fh:
         pos = len(ROS1_MAGIC)
         while pos < size:
@@ -113,22 +119,45 @@ def _check_ros1_records(path: Path) -> None:
             data_len = struct.unpack("<I", fh.read(4))[0]
             if pos + 8 + header_len + data_len > size:
                 raise InputFileError(f"{path}: record at byte {pos}: its data runs past the end (truncated?)")
-            unpacked = _header_field(header, b"size")
-            if unpacked is not None and unpacked > max(MAX_CHUNK_BYTES, data_len):
+            op = _header_field(header, b"op")
+            kind = op[0] if op and len(op) == 1 else None
+            unpacked = _u(_header_field(header, b"size"))
+            if kind == OP_CHUNK and unpacked is not None and unpacked > max(MAX_CHUNK_BYTES, data_len):
                 raise InputFileError(f"{path}: chunk at byte {pos} claims {unpacked:,} bytes unpacked (damaged?)")
+            if kind in counts:
+                counts[kind] += 1
+            if kind == OP_BAG_HEADER:
+                pointers.append((pos, _u(_header_field(header, b"index_pos")) or 0))
+                wanted = {OP_CHUNK: _u(_header_field(header, b"chunk_count")) or 0,
+                          OP_CONNECTION: _u(_header_field(header, b"conn_count")) or 0}
+            elif kind == OP_CHUNK_INFO:
+                pointers.append((pos, _u(_header_field(header, b"chunk_pos")) or 0))
+            starts.add(pos)
             pos += 8 + header_len + data_len
+    for record, target in pointers:
+        if target and target not in starts:
+            raise InputFileError(f"{path}: record at byte {record} points at byte {target}, where no record "
+                                 "starts (damaged index?)")
+    if wanted[OP_CHUNK] > counts[OP_CHUNK] or wanted[OP_CONNECTION] > counts[OP_CONNECTION]:
+        raise InputFileError(f"{path}: the bag header counts more chunks or connections than the file holds "
+                             "(damaged?)")
 
 
-def _header_field(header: bytes, name: bytes) -> int | None:
-    """A u32 field of a ROS 1 record header (fields: u32 length, then name=value)."""
+def _header_field(header: bytes, name: bytes) -> bytes | None:
+    """The value of a ROS 1 record header's field (fields: u32 length, then name=value)."""
     at = 0
     while at + 4 <= len(header):
         length = struct.unpack_from("<I", header, at)[0]
         field = header[at + 4:at + 4 + length]
-        if field.startswith(name + b"=") and len(field) == len(name) + 5:
-            return int(struct.unpack_from("<I", field, len(name) + 1)[0])
+        if field.startswith(name + b"="):
+            return field[len(name) + 1:]
         at += 4 + length
     return None
+
+
+def _u(raw: bytes | None) -> int | None:
+    """A little-endian u32 or u64 field's value (None if absent or of another size)."""
+    return int.from_bytes(raw, "little") if raw is not None and len(raw) in (4, 8) else None
 
 
 def _parse_ros1(raw: bytes, path: Path) -> tuple[int, int, EventArray]:
