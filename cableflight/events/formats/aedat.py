@@ -12,7 +12,6 @@ needs flipping (v2e's writer does it for a DAVIS346) is unverified, and not done
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -20,6 +19,7 @@ from typing import IO
 import numpy as np
 
 from cableflight.errors import InputFileError
+from cableflight.events.formats.aedat4 import bytes_left
 from cableflight.events.types import EVENT_DTYPE, EventArray, Recording
 
 __all__ = ["aedat2_resolution", "aedat31_resolution", "iter_aedat2", "iter_aedat31", "looks_like", "read_aedat2",
@@ -77,7 +77,7 @@ def iter_aedat31(path: Path) -> Iterator[EventArray]:
                 raise InputFileError(f"{path}: truncated packet header at byte {pos}")
             h = np.frombuffer(head, _PACKET_HEADER, count=1)[0]
             size = int(h["size"]) * int(h["capacity"])
-            if not 0 <= size <= os.fstat(fh.fileno()).st_size - fh.tell():  # read no more than the file holds
+            if not 0 <= size <= bytes_left(fh):  # read no more than the file holds
                 raise InputFileError(f"{path}: packet at byte {pos} runs past the end of the file (truncated?)")
             body = fh.read(size)
             if h["type"] == 1 and h["size"] == _POLARITY.itemsize:

@@ -60,8 +60,8 @@ def _header(fh: IO[bytes], path: Path) -> tuple[int, str, int]:
     if len(raw_len) < 4:
         raise InputFileError(f"{path}: truncated header")
     declared = struct.unpack("<I", raw_len)[0]
-    if declared > _left(fh):
-        raise InputFileError(f"{path}: truncated header (it declares {declared:,} bytes, the file has {_left(fh):,})")
+    if declared > (left := bytes_left(fh)):
+        raise InputFileError(f"{path}: truncated header (it declares {declared:,} bytes, the file has {left:,})")
     header = fh.read(declared)
     if len(header) < declared:
         raise InputFileError(f"{path}: truncated header ({len(header)} of {declared} bytes)")
@@ -120,7 +120,7 @@ def _decompress(payload: bytes, compression: int, where: str) -> bytes:
     return payload
 
 
-def _left(fh: IO[bytes]) -> int:
+def bytes_left(fh: IO[bytes]) -> int:
     """Bytes from here to the end of the file: what a declared size may claim at most."""
     return os.fstat(fh.fileno()).st_size - fh.tell()
 
@@ -182,9 +182,9 @@ def iter_packets(fh: IO[bytes], path: Path, compression: int, streams: dict[int,
                 raise InputFileError(f"{path}: truncated packet header at byte {offset}")
             return
         stream, size = struct.unpack("<ii", head)
-        if not 0 <= size <= _left(fh):
+        if not 0 <= size <= (left := bytes_left(fh)):
             raise InputFileError(f"{path}: packet at byte {offset} declares {size:,} bytes, the file has "
-                                 f"{_left(fh):,} (truncated file?)")
+                                 f"{left:,} (truncated file?)")
         payload = fh.read(size)
         if stream in streams or not streams:
             where = f"{path}: byte {offset}"

@@ -15,6 +15,9 @@ from cableflight.events.types import EventArray, Recording, make_events, validat
 
 __all__ = ["iter_npz", "npz_resolution", "read_npz", "write_npz"]
 
+# How numpy and zipfile report a damaged archive: besides BadZipFile and a cut stream, an unknown method
+# or flag (NotImplementedError), an "encrypted" entry (RuntimeError), bad deflate data (zlib.error).
+DAMAGED = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, NotImplementedError, RuntimeError)
 _COLUMNS = {"t": np.int64, "x": np.uint16, "y": np.uint16, "p": np.uint8}
 _FORMAT_VERSION = 1
 
@@ -42,9 +45,7 @@ def read_npz(path: Path) -> Recording:
                 raise InputFileError(f"{path}: not a cableflight event file: missing array(s) {missing}")
             columns = {k: data[k] for k in _COLUMNS}
             sensor = data["sensor"]
-    # zipfile names a damaged archive in many ways (an unknown method or flag: NotImplementedError; an
-    # "encrypted" entry: RuntimeError).
-    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, NotImplementedError, RuntimeError) as exc:
+    except DAMAGED as exc:
         raise InputFileError(f"{path}: corrupt or truncated .npz: {exc}") from None
     lengths = {k: v.shape for k, v in columns.items()}
     if len({s for s in lengths.values()}) != 1 or len(next(iter(lengths.values()))) != 1:
@@ -64,9 +65,7 @@ def npz_resolution(path: Path) -> tuple[int | None, int | None]:
     try:
         with np.load(path, allow_pickle=False) as data:
             sensor = data["sensor"] if "sensor" in data.files else None
-    # zipfile names a damaged archive in many ways (an unknown method or flag: NotImplementedError; an
-    # "encrypted" entry: RuntimeError).
-    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, NotImplementedError, RuntimeError) as exc:
+    except DAMAGED as exc:
         raise InputFileError(f"{path}: corrupt or truncated .npz: {exc}") from None
     return (int(sensor[0]), int(sensor[1])) if sensor is not None and sensor.shape == (2,) else (None, None)
 
@@ -89,7 +88,7 @@ def iter_npz(path: Path, block_events: int = 1 << 19) -> Iterator[EventArray]:
             finally:
                 for member in members.values():
                     member.close()
-    except (zipfile.BadZipFile, KeyError, EOFError, OSError) as exc:
+    except (*DAMAGED, KeyError) as exc:  # KeyError: a column's member is missing
         raise InputFileError(f"{path}: corrupt or truncated .npz: {exc}") from None
 
 
