@@ -39,8 +39,8 @@ def _item_message(link: MavLink, item: MissionItem, mission_type: int) -> Messag
         round(item.x * scale), round(item.y * scale), float(item.z), mission_type)
 
 
-GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})  # x, y: degrees * 1e7
-LOCAL_FRAMES = frozenset({1, 4, 7, 8, 9, 12, 20, 21})  # x, y: metres * 1e4
+LATLON_FRAMES = frozenset({0, 3, 5, 6, 10, 11})  # x, y: degrees * 1e7 (plan.GLOBAL_FRAMES: altitude AMSL)
+METRE_FRAMES = frozenset({1, 4, 7, 8, 9, 12, 20, 21})  # x, y: metres * 1e4
 # Commands whose x, y are a place; every other command's are its param5 and param6, sent as they are (ArduPilot
 # gives a DO_DIGICAM_CONTROL back in frame 0 with its param5 in x unscaled, whatever frame it was sent in).
 PLACED_COMMANDS = frozenset({*range(16, 100), mav.MAV_CMD_DO_SET_HOME, mav.MAV_CMD_DO_LAND_START,
@@ -52,7 +52,7 @@ def _xy_scale(frame: int, command: int) -> float:
     """MISSION_ITEM_INT's x and y as the frame and the command have them."""
     if command not in PLACED_COMMANDS:
         return 1.0
-    return 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
+    return 1e7 if frame in LATLON_FRAMES else 1e4 if frame in METRE_FRAMES else 1.0
 
 
 def _item_from(msg: Message) -> MissionItem:
