@@ -44,6 +44,13 @@ def _non_negative_float(text: str) -> float:
     return value
 
 
+def _percent(text: str) -> float:
+    value = _non_negative_float(text)
+    if value >= 100:
+        raise argparse.ArgumentTypeError(f"must be under 100 (percent of the light's mean), got {text}")
+    return value
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -82,11 +89,15 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, required=True, metavar="DIR")
     sim.add_argument("--format", choices=["npz", "h5", "txt"], default="npz", help="events file format")
     sim.add_argument("--ground", type=_scene_kind("GROUNDS"), metavar="KIND",
-                     help="outdoor: the ground under the camera: blobs (default), plain, fine or lines")
+                     help="outdoor: the ground under the camera: blobs (default), plain, fine, lines, or the "
+                          "photographs grass and gravel")
     sim.add_argument("--height", type=_positive_float, metavar="M", help="outdoor: flight height (8 m)")
     sim.add_argument("--no-cable", action="store_true", help="outdoor: the same flight, nothing hanging in view")
     sim.add_argument("--motion", type=_scene_kind("MOTIONS"), metavar="KIND",
                      help="outdoor: how the vehicle flies: hover, cruise (default) or aggressive")
+    sim.add_argument("--no-sun", action="store_true", help="outdoor: an overcast sky, no shadows")
+    sim.add_argument("--flicker", type=_percent, metavar="PCT",
+                     help="the light's swing at 100 Hz in percent of its mean, as mains-lit lamps flicker (0)")
 
     est = sub.add_parser("estimate", help="estimate the cable state from an event file")
     est.add_argument("events", type=Path, metavar="EVENTS")

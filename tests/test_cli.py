@@ -121,8 +121,8 @@ def test_unwritable_output_is_one_line(recording: Path, tmp_path: Path, capsys: 
     assert err.startswith("cableflight: error: ") and "Traceback" not in err and "\n" not in err
     assert main(["simulate-events", "--scene", "indoor", "--ground", "fine", "--out", str(tmp_path / "s")]) == 1
     err = capsys.readouterr().err.strip()
-    assert err == ("cableflight: error: simulate-events: --ground, --height, --motion and --no-cable apply to "
-                   "--scene outdoor only")
+    assert err == ("cableflight: error: simulate-events: --ground, --height, --motion, --no-cable and --no-sun "
+                   "apply to --scene outdoor only")
 
 
 def test_study_feedback_prints_writes_json_and_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -7,7 +7,7 @@ import argparse
 import json
 import platform
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,15 +44,24 @@ _SUFFIX = {"npz": ".npz", "h5": ".h5", "txt": ".txt"}
 def simulate_events(args: argparse.Namespace) -> int:
     """cableflight simulate-events."""
     from cableflight.sim.recording import write_recording
-    from cableflight.sim.scenes import OutdoorVariant, make_scene, simulate
+    from cableflight.sim.scenes import LOAD_CLEARANCE_M, OutdoorVariant, make_scene, simulate
+
+    min_height_m = LOAD_CLEARANCE_M + 0.5
 
     variant = None
-    if args.ground is not None or args.height is not None or args.no_cable or args.motion is not None:
+    if (args.ground is not None or args.height is not None or args.no_cable or args.motion is not None
+            or args.no_sun):
         if args.scene != "outdoor":
             raise CableflightError(
-                "simulate-events: --ground, --height, --motion and --no-cable apply to --scene outdoor only")
-        variant = OutdoorVariant(args.ground or "blobs", args.height or 8.0, not args.no_cable, args.motion or "cruise")
+                "simulate-events: --ground, --height, --motion, --no-cable and --no-sun apply to --scene outdoor only")
+        if args.height is not None and args.height < min_height_m:
+            raise CableflightError(f"simulate-events: --height {args.height:g} m: the outdoor flight needs at "
+                                   f"least {min_height_m:g} m for its load to hang clear of the ground")
+        variant = OutdoorVariant(args.ground or "blobs", args.height or 8.0, not args.no_cable, args.motion or "cruise",
+                                 not args.no_sun)
     spec = make_scene(args.scene, args.seed, variant)
+    if args.flicker:
+        spec = replace(spec, flicker_depth=args.flicker / 100.0)
     with progress(total=100, unit="%", desc=f"simulating {args.scene}") as bar:
         last = [0]
 

@@ -65,7 +65,7 @@ def _camera(config: Config, seed: int) -> LiveCamera:
     rates by replaying the outdoor scene's recordings."""
     spec = make_scene("indoor", seed)
     rng = np.random.default_rng(seed)
-    ground = GroundTexture(rng, 1024, 0.02, beta=1.2, mean=0.45, log_contrast=GROUND_LOG_CONTRAST)
+    ground = GroundTexture.noise(rng, 1024, 0.02, beta=1.2, mean=0.45, log_contrast=GROUND_LOG_CONTRAST)
     load_radius = max(config.cable.end_offset_m, config.estimator.load_tip_radius_m)
     return LiveCamera(replace(spec, config=config, ground=ground, load_radius_m=load_radius), seed)
 

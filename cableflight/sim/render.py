@@ -3,7 +3,8 @@
 Rays of every pixel are cast once through the (possibly distorted) pinhole; per render the ground is
 ray-traced (a plane with a periodic multi-scale texture, so it moves in the image with the vehicle), then
 the load (a sphere, drawn as a disc) and the cable (a thin cylinder, drawn as a segment whose width follows
-1/depth, which is affine along the projected segment) are blended in with anti-aliased coverage.
+1/depth, which is affine along the projected segment) are blended in with anti-aliased coverage. Under
+a sun (sunlight.py) the ground is shaded where the vehicle, the cable and the load hide it.
 """
 
 from __future__ import annotations
@@ -15,38 +16,53 @@ import numpy as np
 import numpy.typing as npt
 
 from cableflight.estimation.camera import CameraModel
+from cableflight.sim.sunlight import Casters, Sunlight
 
-__all__ = ["CameraPose", "GroundTexture", "SceneRenderer"]
+__all__ = ["CameraPose", "GroundTexture", "SceneRenderer", "noise_field"]
 
 FloatArray = npt.NDArray[np.float64]
 
 _NEAR_M = 0.03  # near clip: parts of the cable closer to the lens than this are out of focus and off-frame
-_LOG_EPS = 1e-3  # dark level added before the log, as a photoreceptor's dark current does
+_LOG_EPS = 1e-3
+# The vehicle casting its shadow: a sphere about the camera of a 450-650 mm quad's half span.
+VEHICLE_RADIUS_M = 0.3  # dark level added before the log, as a photoreceptor's dark current does
+
+
+def noise_field(rng: np.random.Generator, size_px: int, beta: float) -> FloatArray:
+    """Periodic noise of unit spread whose amplitude spectrum falls as 1/f^beta."""
+    noise = rng.normal(size=(size_px, size_px))
+    f = np.fft.fftfreq(size_px)
+    fr = np.hypot(f[:, None], f[None, :])
+    fr[0, 0] = 1.0
+    spectrum = np.fft.fft2(noise) / fr**beta
+    spectrum[0, 0] = 0.0
+    field: FloatArray = np.real(np.fft.ifft2(spectrum))
+    field /= field.std()
+    return field
 
 
 class GroundTexture:
-    """A periodic ground reflectance from filtered noise (1/f^beta spectrum), sampled bilinearly."""
+    """A periodic ground reflectance (square, a power of two texels a side), sampled bilinearly."""
 
-    def __init__(self, rng: np.random.Generator, size_px: int, texel_m: float, beta: float,
-                 mean: float, log_contrast: float) -> None:
-        if size_px & (size_px - 1):
-            raise ValueError(f"texture size must be a power of two, got {size_px}")
-        noise = rng.normal(size=(size_px, size_px))
-        f = np.fft.fftfreq(size_px)
-        fr = np.hypot(f[:, None], f[None, :])
-        fr[0, 0] = 1.0
-        spectrum = np.fft.fft2(noise) / fr**beta
-        spectrum[0, 0] = 0.0
-        field = np.real(np.fft.ifft2(spectrum))
-        field /= field.std()
-        # Log-normal radiance: sunlit and shadowed ground spans a decade or more, which the sensor's
-        # logarithmic pixels see as smooth large-scale gradients.
-        self.reflectance = mean * np.exp(log_contrast * field)
-        self._flat = self.reflectance.ravel()
-        self.uniform = log_contrast == 0.0  # a plain surface: nothing to sample
-        self.mean = mean
+    def __init__(self, reflectance: FloatArray, texel_m: float) -> None:
+        size_px = reflectance.shape[0]
+        if reflectance.shape != (size_px, size_px) or size_px & (size_px - 1):
+            raise ValueError(f"a ground texture is square, a power of two a side, got {reflectance.shape}")
+        self.reflectance = np.ascontiguousarray(reflectance, dtype=np.float64)
+        self._flat = self.reflectance.ravel()  # a view: lines painted on the reflectance show in samples
+        self.uniform = bool(np.ptp(self.reflectance) == 0.0)  # a plain surface: nothing to sample
+        self.mean = float(self.reflectance.mean())
         self.texel_m = texel_m
         self.size_px = size_px
+
+    @classmethod
+    def noise(cls, rng: np.random.Generator, size_px: int, texel_m: float, beta: float, mean: float,
+              log_contrast: float) -> GroundTexture:
+        """Filtered noise with a 1/f^beta amplitude spectrum. Log-normal radiance: sunlit and shadowed
+        ground spans a decade or more, which the sensor's logarithmic pixels see as smooth gradients."""
+        if size_px & (size_px - 1):
+            raise ValueError(f"texture size must be a power of two, got {size_px}")
+        return cls(mean * np.exp(log_contrast * noise_field(rng, size_px, beta)), texel_m)
 
     def sample(self, x_m: FloatArray, y_m: FloatArray) -> FloatArray:
         """Reflectance at ground points (bilinear, wrapping)."""
@@ -78,57 +94,82 @@ class CameraPose:
         return out
 
 
+@dataclass(frozen=True, slots=True)
+class _Ground:
+    """One pose's traced ground: its image, which pixels see it, and the ground points they see (W)."""
+
+    image: FloatArray
+    down: npt.NDArray[np.bool_]
+    points_W: FloatArray
+
+
 class SceneRenderer:
     """Log-intensity images of the ground plane z = ground_z_m, a spherical load and the cable."""
 
     def __init__(self, camera: CameraModel, ground: GroundTexture, ground_z_m: float,
-                 cable_reflectance: float, load_reflectance: float) -> None:
+                 cable_reflectance: float, load_reflectance: float, sun: Sunlight | None = None,
+                 vehicle_radius_m: float = VEHICLE_RADIUS_M) -> None:
         self.camera = camera
         self.ground = ground
         self.ground_z_m = ground_z_m
         self.cable_reflectance = cable_reflectance
         self.load_reflectance = load_reflectance
+        self.sun = sun
+        self.vehicle_radius_m = vehicle_radius_m
         xs, ys = np.meshgrid(np.arange(camera.width, dtype=float), np.arange(camera.height, dtype=float))
         ux, uy = camera.undistort(xs, ys)
         self._rays_C = np.stack(
             [(ux - camera.cx) / camera.fx, (uy - camera.cy) / camera.fy, np.ones_like(ux)], axis=-1
         ).reshape(-1, 3)
         self._xs, self._ys = xs, ys
-        self._cached: tuple[tuple[float, ...], FloatArray] | None = None
+        self._cached: tuple[tuple[float, ...], _Ground] | None = None
 
     def ground_image(self, pose: CameraPose) -> FloatArray:
         """Linear intensity of the ground (and a bright sky where rays point up), shape (H, W)."""
+        return self._ground(pose).image.copy()
+
+    def _ground(self, pose: CameraPose) -> _Ground:
         key = (*pose.centre_W.tolist(), *pose.R_WC.ravel().tolist())
         if self._cached is not None and self._cached[0] == key:
-            return self._cached[1].copy()  # a still camera (the indoor rig) sees a still floor
-        img = self._trace_ground(pose)
-        self._cached = (key, img)
-        return img.copy()
+            return self._cached[1]  # a still camera (the indoor rig) sees a still floor
+        ground = self._trace_ground(pose)
+        self._cached = (key, ground)
+        return ground
 
-    def _trace_ground(self, pose: CameraPose) -> FloatArray:
+    def _trace_ground(self, pose: CameraPose) -> _Ground:
         d = self._rays_C @ pose.R_WC.T
         c = pose.centre_W
         down = d[:, 2] < -1e-6
         lam = np.where(down, (self.ground_z_m - c[2]) / np.where(down, d[:, 2], -1.0), 0.0)
+        gx, gy = c[0] + lam * d[:, 0], c[1] + lam * d[:, 1]
+        shape = (self.camera.height, self.camera.width)
         if self.ground.uniform:
             img = np.where(down, self.ground.mean, 1.0)
-            return img.reshape(self.camera.height, self.camera.width)
-        gx, gy = c[0] + lam * d[:, 0], c[1] + lam * d[:, 1]
-        img = np.where(down, self.ground.sample(gx, gy), 1.0)
-        return img.reshape(self.camera.height, self.camera.width)
+        else:
+            img = np.where(down, self.ground.sample(gx, gy), 1.0)
+        points = np.stack([gx[down], gy[down], np.full(int(down.sum()), self.ground_z_m)], axis=1)
+        return _Ground(img.reshape(shape), down.reshape(shape), points)
 
     def render(self, pose: CameraPose, pivot_W: FloatArray, n_W: FloatArray, length_m: float,
                diameter_m: float, load_radius_m: float, with_cable: bool = True) -> FloatArray:
         """Log intensity of the whole frame with the load and cable (or the ground alone), shape (H, W)."""
-        img = self.ground_image(pose)
+        ground = self._ground(pose)
+        img = ground.image.copy()
+        end_W = pivot_W + length_m * n_W
+        load_W = pivot_W + (length_m + load_radius_m) * n_W
+        if self.sun is not None:
+            spheres = [(pose.centre_W, self.vehicle_radius_m)]
+            segments: list[tuple[FloatArray, FloatArray, float]] = []
+            if with_cable:
+                segments.append((pivot_W, end_W, diameter_m))
+                if load_radius_m > 0:
+                    spheres.append((load_W, load_radius_m))
+            img[ground.down] *= self.sun.irradiance(ground.points_W, Casters(tuple(spheres), tuple(segments)))
         if not with_cable:
             return np.log(img + _LOG_EPS)
         if load_radius_m > 0:
-            centre_C = pose.to_camera(pivot_W + (length_m + load_radius_m) * n_W)
-            self._draw_disc(img, centre_C, load_radius_m, self.load_reflectance)
-        top_C = pose.to_camera(pivot_W)
-        end_C = pose.to_camera(pivot_W + length_m * n_W)
-        self._draw_segment(img, top_C, end_C, diameter_m, self.cable_reflectance)
+            self._draw_disc(img, pose.to_camera(load_W), load_radius_m, self.load_reflectance)
+        self._draw_segment(img, pose.to_camera(pivot_W), pose.to_camera(end_W), diameter_m, self.cable_reflectance)
         out: FloatArray = np.log(img + _LOG_EPS)
         return out
 

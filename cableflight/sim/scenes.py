@@ -8,6 +8,7 @@ image moves and the ground makes most of the events (the paper's field set-up).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, get_args
@@ -24,6 +25,7 @@ from cableflight.sim.grounds import GROUNDS, GroundKind, make_ground
 from cableflight.sim.motion import HoverAt, VehicleMotion, WanderingFlight
 from cableflight.sim.pendulum import PendulumState, step_pendulum
 from cableflight.sim.render import CameraPose, GroundTexture, SceneRenderer
+from cableflight.sim.sunlight import Sunlight
 
 __all__ = ["GROUNDS", "MOTIONS", "SCENES", "OutdoorVariant", "SceneSpec", "SimulatedScene", "make_scene", "simulate"]
 
@@ -58,6 +60,9 @@ class SceneSpec:
     render_step_us: int = 1000
     substeps: int = 4
     cable_visible: bool = True  # False: the same flight with nothing hanging in view (no-cable scenes)
+    sun: Sunlight | None = None  # outdoors: the shadows of the vehicle, the cable and the load
+    flicker_depth: float = 0.0  # mains-lit rooms: the light's swing about its mean (0.05 = 5 %)
+    flicker_hz: float = 100.0  # twice the mains frequency
 
 
 @dataclass(slots=True)
@@ -96,7 +101,7 @@ def _indoor(rng: np.random.Generator) -> SceneSpec:
         name="indoor",
         config=config,
         motion=HoverAt((0.0, 0.0, 3.0)),
-        ground=GroundTexture(rng, 1024, 0.01, beta=1.2, mean=0.45, log_contrast=0.25),
+        ground=GroundTexture.noise(rng, 1024, 0.01, beta=1.2, mean=0.45, log_contrast=0.25),
         ground_z_m=0.0,
         initial=_initial_state(rng, 16.0),
         dvs=DvsParameters(),
@@ -104,6 +109,9 @@ def _indoor(rng: np.random.Generator) -> SceneSpec:
         load_reflectance=0.10,
         load_radius_m=0.04,
     )
+
+
+LOAD_CLEARANCE_M = 1.0  # the load hangs at least this far above the ground
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,22 +122,30 @@ class OutdoorVariant:
     height_m: float = 8.0
     cable_visible: bool = True
     motion: MotionKind = "cruise"
+    sun: bool = True
 
 
 def _outdoor(rng: np.random.Generator, variant: OutdoorVariant = OutdoorVariant()) -> SceneSpec:
     config = Config(
         camera=CameraConfig(),
         mount=MountConfig(),
-        cable=CableConfig(length_m=3.8, diameter_m=0.012, end_offset_m=0.08),
+        # The field set-up's 3.8 m line, shortened where the vehicle flies too low for it to hang clear.
+        cable=CableConfig(length_m=min(3.8, variant.height_m - LOAD_CLEARANCE_M), diameter_m=0.012,
+                          end_offset_m=0.08),
         estimator=EstimatorConfig(load_tip_radius_m=0.08),  # Table II's outdoor voxels are the default
     )
+    motion = WanderingFlight.random(rng, variant.height_m, *_FLIGHT[variant.motion])
+    ground = make_ground(variant.ground, rng, variant.height_m, config.camera.fx)
+    initial = _initial_state(rng, 8.0)
+    # Drawn last, so that the seeds scored before the sun shone draw the same flight, ground and swing.
+    sun = Sunlight.random(rng) if variant.sun else None
     return SceneSpec(
         name="outdoor",
         config=config,
-        motion=WanderingFlight.random(rng, variant.height_m, *_FLIGHT[variant.motion]),
-        ground=make_ground(variant.ground, rng, variant.height_m, config.camera.fx),
+        motion=motion,
+        ground=ground,
         ground_z_m=0.0,
-        initial=_initial_state(rng, 8.0),
+        initial=initial,
         # A sensitive threshold and the FPGA's background-activity filter on (little noise left).
         dvs=DvsParameters(threshold=0.15, noise_rate_hz=0.1),
         cable_reflectance=0.05,
@@ -138,6 +154,7 @@ def _outdoor(rng: np.random.Generator, variant: OutdoorVariant = OutdoorVariant(
         # Air drag on a 0.5 kg bag at these speeds; without it the wandering flight pumps swings of 30+ deg.
         damping_per_s=0.2,
         cable_visible=variant.cable_visible,
+        sun=sun,
     )
 
 
@@ -184,7 +201,8 @@ def simulate(spec: SceneSpec, duration_s: float, seed: int,
     cam_cfg = spec.config.camera
     camera = CameraModel(cam_cfg.fx, cam_cfg.fy, cam_cfg.cx, cam_cfg.cy, cam_cfg.width, cam_cfg.height,
                          cam_cfg.distortion)
-    renderer = SceneRenderer(camera, spec.ground, spec.ground_z_m, spec.cable_reflectance, spec.load_reflectance)
+    renderer = SceneRenderer(camera, spec.ground, spec.ground_z_m, spec.cable_reflectance, spec.load_reflectance,
+                             spec.sun)
     sensor = DvsSensor(cam_cfg.width, cam_cfg.height, spec.dvs, np.random.default_rng(seed + 7919))
     cable = spec.config.cable
     accel = _pivot_accel(spec)
@@ -203,6 +221,9 @@ def simulate(spec: SceneSpec, duration_s: float, seed: int,
         pose, pivot, _ = _pose(spec, t_s)
         image = renderer.render(pose, pivot, state.n, cable.length_m, cable.diameter_m, spec.load_radius_m,
                                 with_cable=spec.cable_visible)
+        if spec.flicker_depth:
+            # The lamp lights everything in view alike: its swing adds the same log change to every pixel.
+            image = image + math.log1p(spec.flicker_depth * math.sin(2 * math.pi * spec.flicker_hz * t_s))
         if k == 0:
             sensor.reset(image, int(t_us[0]))
         else:

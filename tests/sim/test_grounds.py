@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from cableflight.sim.grounds import PAINT_REFLECTANCE, make_ground
-from cableflight.sim.scenes import OutdoorVariant, make_scene, simulate
+from cableflight.sim.grounds import PAINT_REFLECTANCE, PHOTOS, make_ground
+from cableflight.sim.scenes import LOAD_CLEARANCE_M, OutdoorVariant, make_scene, simulate
+from cableflight.sim.sunlight import Casters, Sunlight
 
 
 def test_fine_ground_has_its_detail_at_the_pixel_whatever_the_height() -> None:
@@ -48,3 +51,63 @@ def test_the_default_outdoor_scene_is_unchanged_by_the_variants() -> None:
     assert np.array_equal(default.ground.reflectance, blobs.ground.reflectance)
     assert np.array_equal(default.initial.n, blobs.initial.n)
     assert np.array_equal(default.motion.position(1.0), blobs.motion.position(1.0))
+
+
+def test_photographed_ground_is_at_its_own_scale_and_shows_no_lattice() -> None:
+    """A texel is at most a camera pixel at the flight's height, the photograph keeps its size in metres,
+    and the tiles cut from it at random do not repeat: the texture shifted by a tile is unlike itself."""
+    for kind in ("grass", "gravel"):
+        for height in (3.0, 12.0):
+            ground = make_ground(kind, np.random.default_rng(4), height, 250.0)  # type: ignore[arg-type]
+            _, width_m, albedo = PHOTOS[kind]
+            assert 0.5 * height / 250.0 < ground.texel_m <= height / 250.0
+            assert abs(ground.mean - albedo) < 0.05 * albedo
+            log = np.log(ground.reflectance)
+            # The detail (less its four neighbours' mean): a photograph laid as repeated tiles would
+            # correlate with itself one tile on as well as in place.
+            detail = log - 0.25 * sum(np.roll(log, k, axis) for k in (-1, 1) for axis in (0, 1))
+            tile = round(0.5 * width_m / ground.texel_m)  # the tiles are half the photograph
+            for shift in (tile, 2 * tile):
+                moved = np.roll(detail, shift, axis=1)
+                assert abs(np.corrcoef(detail.ravel(), moved.ravel())[0, 1]) < 0.1, (kind, height, shift)
+
+
+def test_the_sun_casts_the_vehicle_cable_and_load_shadows() -> None:
+    """Straight down the sun's ray from a caster the ground keeps the sky's share; a cable thinner than its
+    penumbra only dims its shadow; away from the casters the ground is in full sun."""
+    sun = Sunlight.at(60.0, 30.0, ambient=0.3)
+    s = sun.towards_sun_W
+    vehicle = np.array([0.0, 0.0, 6.0])
+    top, end = vehicle, vehicle + np.array([0.0, 0.0, -3.8])
+    load = end + np.array([0.0, 0.0, -0.08])
+
+    def below(point: np.ndarray) -> np.ndarray:
+        return point - point[2] / s[2] * s  # where its shadow falls on z = 0
+
+    mid_cable = 0.5 * (top + end)
+    points = np.stack([below(vehicle), below(load), below(mid_cable), np.array([20.0, -20.0, 0.0])])
+    casters = Casters(spheres=((vehicle, 0.3), (load, 0.08)), segments=((top, end, 0.012),))
+    light = sun.irradiance(points, casters)
+    assert np.allclose(light[:2], 0.3, atol=0.02)
+    # 4 m up the ray from the ground the sun's disc is 3.7 cm across: a 12 mm cable hides about a third.
+    assert 0.6 < light[2] < 0.9
+    assert light[3] == 1.0
+
+
+def test_outdoor_scenes_have_a_sun_unless_overcast_and_low_flights_a_shorter_line() -> None:
+    sunny = make_scene("outdoor", 6, OutdoorVariant(ground="grass", height_m=3.0))
+    overcast = make_scene("outdoor", 6, OutdoorVariant(ground="grass", height_m=3.0, sun=False))
+    assert sunny.sun is not None and overcast.sun is None
+    assert sunny.config.cable.length_m <= 3.0 - LOAD_CLEARANCE_M
+    assert make_scene("outdoor", 6).config.cable.length_m == 3.8
+    shaded, plain = simulate(sunny, 0.02, 6), simulate(overcast, 0.02, 6)
+    assert np.array_equal(shaded.truth, plain.truth) and shaded.events.shape[0] != plain.events.shape[0]
+
+
+def test_a_flickering_lamp_makes_the_still_floor_fire() -> None:
+    """Under a lamp swinging 20 % at 100 Hz every pixel's log intensity swings by 0.4, past the sensor's
+    threshold (0.25): a still floor fires twice a cycle, far more than under steady light."""
+    steady = make_scene("indoor", 2)
+    lamp = replace(steady, flicker_depth=0.20)
+    quiet, flicker = simulate(steady, 0.05, 2), simulate(lamp, 0.05, 2)
+    assert flicker.events.shape[0] > 5 * quiet.events.shape[0]

@@ -1,8 +1,9 @@
 """The scene matrix: every kind of ground under the camera, at three heights and three ways of flying,
 the indoor rig, and flights with no cable in view, each scored with each detector on the same recordings.
 
-Cells are named `GROUND-HEIGHTm-MOTION` (plain, blobs, fine, lines x 3, 6, 12 m x hover, cruise,
-aggressive), `indoor`, and `nocable-GROUND` (the 8 m cruise, nothing hanging). Targets (issue 27): up to
+Cells are named `GROUND-HEIGHTm-MOTION` (plain, blobs, fine, lines, grass, gravel x 3, 6, 12 m x hover,
+cruise, aggressive; outdoors under a sun drawn from the seed), `indoor`, and `nocable-GROUND` (the 8 m
+cruise, nothing hanging). Targets (issue 27): up to
 3 Mev/s each angle <= 2.0 deg RMSE and detection >= 97 %; 3-5 Mev/s <= 3.0 deg and >= 95 %; indoor
 <= 1.0 deg and >= 99 %; no cable: under 1 % of updates detected.
 """
@@ -31,7 +32,11 @@ CELLS: tuple[str, ...] = (
     "indoor",
     "nocable-fine",
     "nocable-blobs",
+    "nocable-grass",
 )
+# Bumped whenever the simulator renders a seed differently (2: the sun and its shadows, photographed
+# ground, the line shortened below 4.8 m), so a cache never serves a scene the code no longer makes.
+SIMULATOR_VERSION = 2
 
 
 def scene_of(cell: str, seed: int) -> SceneSpec:
@@ -73,7 +78,7 @@ def cached_recording(label: str, seed: int, duration_s: float, root: Path,
                      spec_of: Callable[[int], SceneSpec]) -> Path:
     """The directory under root holding scene `label` at `seed`, simulated and written there unless there
     already. config.toml is written last, so a directory an interrupted run left without it is redone."""
-    out = root / f"{label}-seed{seed}-{duration_s:g}s"
+    out = root / f"{label}-seed{seed}-{duration_s:g}s-v{SIMULATOR_VERSION}"
     if not (out / "config.toml").exists():
         write_recording(simulate(spec_of(seed), duration_s, seed), out)
     return out
