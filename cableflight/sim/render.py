@@ -100,7 +100,8 @@ class _Ground:
 
     image: FloatArray
     down: npt.NDArray[np.bool_]
-    points_W: FloatArray
+    x_m: FloatArray
+    y_m: FloatArray
 
 
 class SceneRenderer:
@@ -147,8 +148,7 @@ class SceneRenderer:
             img = np.where(down, self.ground.mean, 1.0)
         else:
             img = np.where(down, self.ground.sample(gx, gy), 1.0)
-        points = np.stack([gx[down], gy[down], np.full(int(down.sum()), self.ground_z_m)], axis=1)
-        return _Ground(img.reshape(shape), down.reshape(shape), points)
+        return _Ground(img.reshape(shape), down.reshape(shape), gx[down], gy[down])
 
     def render(self, pose: CameraPose, pivot_W: FloatArray, n_W: FloatArray, length_m: float,
                diameter_m: float, load_radius_m: float, with_cable: bool = True) -> FloatArray:
@@ -164,7 +164,8 @@ class SceneRenderer:
                 segments.append((pivot_W, end_W, diameter_m))
                 if load_radius_m > 0:
                     spheres.append((load_W, load_radius_m))
-            img[ground.down] *= self.sun.irradiance(ground.points_W, Casters(tuple(spheres), tuple(segments)))
+            casters = Casters(tuple(spheres), tuple(segments))
+            img[ground.down] *= self.sun.irradiance(ground.x_m, ground.y_m, self.ground_z_m, casters)
         if not with_cable:
             return np.log(img + _LOG_EPS)
         if load_radius_m > 0:

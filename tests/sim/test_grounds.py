@@ -87,7 +87,7 @@ def test_the_sun_casts_the_vehicle_cable_and_load_shadows() -> None:
     mid_cable = 0.5 * (top + end)
     points = np.stack([below(vehicle), below(load), below(mid_cable), np.array([20.0, -20.0, 0.0])])
     casters = Casters(spheres=((vehicle, 0.3), (load, 0.08)), segments=((top, end, 0.012),))
-    light = sun.irradiance(points, casters)
+    light = sun.irradiance(points[:, 0], points[:, 1], 0.0, casters)
     assert np.allclose(light[:2], 0.3, atol=0.02)
     # 4 m up the ray from the ground the sun's disc is 3.7 cm across: a 12 mm cable hides about a third.
     assert 0.6 < light[2] < 0.9
