@@ -365,6 +365,8 @@ class DaemonConfig(_Section):
     sim_cable: Literal["auto", "vehicle", "pendulum"] = "auto"
     sim_render_step_ms: float = Field(default=5.0, gt=0.0, le=50.0)
     sim_seed: int = Field(default=0, ge=0)
+    sim_ground: Literal["plain", "blobs", "fine", "lines", "grass", "gravel"] = "plain"
+    sim_ground_height_m: float = Field(default=10.0, gt=0.0, le=200.0)
 
     @model_validator(mode="after")
     def _replay_has_a_file(self) -> Self:

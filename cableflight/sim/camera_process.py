@@ -26,9 +26,10 @@ from cableflight.config import Config
 from cableflight.events.ring import EventRing, RingHandle
 from cableflight.events.types import EventArray
 from cableflight.parent_watch import parent_alive
+from cableflight.sim.grounds import make_ground
 from cableflight.sim.live_camera import LiveCamera
 from cableflight.sim.render import GroundTexture
-from cableflight.sim.scenes import make_scene
+from cableflight.sim.scenes import OUTDOOR_DVS, make_scene
 
 __all__ = ["PoseSample", "SimCameraProcess"]
 
@@ -59,13 +60,18 @@ class PoseSample:
                           mix(self.n, later.n))
 
 
-def _camera(config: Config, seed: int) -> LiveCamera:
-    """The daemon's camera, mount and cable over a plain ground, with the indoor scene's pixels (the load a
-    disc of the cable's end offset, as the estimator expects). The latency benchmark covers outdoor event
-    rates by replaying the outdoor scene's recordings."""
+def camera_for(config: Config, seed: int) -> LiveCamera:
+    """The daemon's camera, mount and cable over the ground [daemon] sim_ground names (plain by default),
+    with the indoor scene's pixels (the load a disc of the cable's end offset, as the estimator expects).
+    The latency benchmark covers outdoor event rates by replaying the outdoor scene's recordings."""
     spec = make_scene("indoor", seed)
     rng = np.random.default_rng(seed)
-    ground = GroundTexture.noise(rng, 1024, 0.02, beta=1.2, mean=0.45, log_contrast=GROUND_LOG_CONTRAST)
+    d = config.daemon
+    if d.sim_ground == "plain":
+        ground = GroundTexture.noise(rng, 1024, 0.02, beta=1.2, mean=0.45, log_contrast=GROUND_LOG_CONTRAST)
+    else:  # textured ground is what the outdoor scenes' pixels are set for
+        ground = make_ground(d.sim_ground, rng, d.sim_ground_height_m, config.camera.fx)
+        spec = replace(spec, dvs=OUTDOOR_DVS)
     load_radius = max(config.cable.end_offset_m, config.estimator.load_tip_radius_m)
     return LiveCamera(replace(spec, config=config, ground=ground, load_radius_m=load_radius), seed)
 
@@ -73,7 +79,7 @@ def _camera(config: Config, seed: int) -> LiveCamera:
 def _run(config: Config, seed: int, step_us: int, ring_handle: RingHandle, poses: Any, stop: Any,
          counters: Any) -> None:
     ring = EventRing.attach(ring_handle)
-    camera = _camera(config, seed)
+    camera = camera_for(config, seed)
     samples: deque[PoseSample] = deque(maxlen=64)
     next_t: int | None = None
     alive = parent_alive()

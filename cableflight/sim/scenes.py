@@ -27,7 +27,8 @@ from cableflight.sim.pendulum import PendulumState, step_pendulum
 from cableflight.sim.render import CameraPose, GroundTexture, SceneRenderer
 from cableflight.sim.sunlight import Sunlight
 
-__all__ = ["GROUNDS", "MOTIONS", "SCENES", "OutdoorVariant", "SceneSpec", "SimulatedScene", "make_scene", "simulate"]
+__all__ = ["GROUNDS", "MOTIONS", "OUTDOOR_DVS", "SCENES", "OutdoorVariant", "SceneSpec", "SimulatedScene",
+           "make_scene", "simulate"]
 
 FloatArray = npt.NDArray[np.float64]
 SceneName = Literal["indoor", "outdoor"]
@@ -112,6 +113,8 @@ def _indoor(rng: np.random.Generator) -> SceneSpec:
 
 
 LOAD_CLEARANCE_M = 1.0  # the load hangs at least this far above the ground
+# Outdoors: a sensitive threshold and the FPGA's background-activity filter on (little noise left).
+OUTDOOR_DVS = DvsParameters(threshold=0.15, noise_rate_hz=0.1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,8 +149,7 @@ def _outdoor(rng: np.random.Generator, variant: OutdoorVariant = OutdoorVariant(
         ground=ground,
         ground_z_m=0.0,
         initial=initial,
-        # A sensitive threshold and the FPGA's background-activity filter on (little noise left).
-        dvs=DvsParameters(threshold=0.15, noise_rate_hz=0.1),
+        dvs=OUTDOOR_DVS,
         cable_reflectance=0.05,
         load_reflectance=0.08,
         load_radius_m=0.08,

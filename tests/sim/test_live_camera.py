@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from typing import get_args
+
 import numpy as np
 
+from cableflight.config import Config, DaemonConfig
 from cableflight.estimation.attitude import AttitudeTrack
 from cableflight.estimation.pipeline import CableEstimator
+from cableflight.sim.camera_process import camera_for
+from cableflight.sim.grounds import GROUNDS
 from cableflight.sim.live_camera import LiveCamera
 from cableflight.sim.plant import Plant, PlantParams, PlantState
 from cableflight.sim.scenes import make_scene
@@ -34,3 +39,20 @@ def test_a_plant_swing_seen_live_is_estimated() -> None:
         plant.advance(hover, 0.001)
     rmse = np.sqrt(np.mean(np.square(errors), axis=0))
     assert len(errors) > 200 and rmse.max() < 2.0, rmse
+
+
+def test_the_dry_run_camera_renders_the_ground_the_config_names() -> None:
+    """[daemon] sim_ground: plain ground gives the moving camera no texture events (the cheap dry run);
+    photographed grass under the same flight gives it the ground's events; the names are the simulator's."""
+    assert set(get_args(DaemonConfig.model_fields["sim_ground"].annotation)) == set(GROUNDS)
+
+    def events_over(ground: str) -> int:
+        config = Config(daemon=DaemonConfig(sim_ground=ground, sim_ground_height_m=8.0))  # type: ignore[arg-type]
+        camera = camera_for(config, seed=1)
+        total = 0
+        for k in range(21):  # 0.1 s flying east at 2 m/s, 8 m up, the cable hanging straight down
+            total += len(camera.step(k * 5000, (0.01 * k, 0.0, 8.0), (0.0, 0.0, 0.0), (0.0, 0.0, -1.0)))
+        return total
+
+    plain, grass = events_over("plain"), events_over("grass")  # plain: the pixels' noise and hot pixels
+    assert grass > 5 * plain
