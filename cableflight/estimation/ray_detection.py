@@ -98,9 +98,10 @@ class _Bands:
     has_left: npt.NDArray[np.bool_]  # the pencil's edge leaves that side some bins
     has_right: npt.NDArray[np.bool_]
     inside: npt.NDArray[np.bool_]
+    cable_share: FloatArray  # the share of each band the cable's image covers
 
 
-def _bands(area: FloatArray, half: npt.NDArray[np.int64], k: int) -> _Bands:
+def _bands(area: FloatArray, half: npt.NDArray[np.int64], share: FloatArray, k: int) -> _Bands:
     """The bands of a block of the pencil's rays (area and half_width rows)."""
     rays, cells = area.shape
     b = np.arange(rays)[:, None]
@@ -117,10 +118,10 @@ def _bands(area: FloatArray, half: npt.NDArray[np.int64], k: int) -> _Bands:
     left_area = np.maximum(_band_sums(area_cs, far_lo, near_lo), 1.0)
     right_area = np.maximum(_band_sums(area_cs, near_hi, far_hi), 1.0)
     return _Bands(near_lo, near_hi, far_lo, far_hi, left_area, right_area, far_lo < near_lo, near_hi < far_hi,
-                  area > 0)
+                  area > 0, share)
 
 
-def _standing_out(area: FloatArray, bands: _Bands, grid: FloatArray, noise_sigmas: float
+def _standing_out(area: FloatArray, bands: _Bands, grid: FloatArray, noise_sigmas: float, tracking: bool
                   ) -> tuple[FloatArray, FloatArray]:
     """Per bin and cell, the band's summed standing out from the ground (in units of its variance,
     capped, less its mean under the ground alone, less noise_sigmas of its spread) and the ground's
@@ -154,22 +155,35 @@ def _standing_out(area: FloatArray, bands: _Bands, grid: FloatArray, noise_sigma
     chi = np.where(inside, np.minimum(lesser / (dispersion * (expected + 1.0)), CHI_CAP) - null, 0.0)
     chi_cs = np.vstack([zero, np.cumsum(chi, axis=0)])
     null_cs = np.vstack([zero, np.cumsum(null * null, axis=0)])
+    # Tracking, the cable is known to hang there: what would a still cable show in this cell? It hides
+    # its share of the ground's events in the band. Where that deficit is lost in the ground's noise
+    # (the cable's far part, thinner than a pixel, over busy ground) the cell can show nothing either
+    # way, and costs only the floor of the allowance: the cable's end is then where the load shows, not
+    # where the cable became too thin to see. Acquiring, a cable must show itself along its whole run.
+    visible: FloatArray | float = 1.0
+    if tracking:
+        expected_cs = np.vstack([zero, np.cumsum(np.where(inside, expected, 0.0), axis=0)])
+        band_expected = _band_sums(expected_cs, bands.near_lo, bands.near_hi)
+        hidden = bands.cable_share * band_expected
+        visible = np.minimum(hidden * hidden / (dispersion * (band_expected + 1.0)), 1.0)
     cable = _band_sums(chi_cs, bands.near_lo, bands.near_hi) - noise_sigmas * _allowance(
-        null_cs, bands.near_lo, bands.near_hi)
+        null_cs, bands.near_lo, bands.near_hi, visible)
     return cable, density
 
 
-def _evidence(area: FloatArray, bands: _Bands, grid: FloatArray, settings: RaySettings, first: int = 0
-              ) -> _Evidence:
-    band, density = _standing_out(area, bands, grid, settings.noise_sigmas)
+def _evidence(area: FloatArray, bands: _Bands, grid: FloatArray, settings: RaySettings, first: int = 0,
+              tracking: bool = False) -> _Evidence:
+    band, density = _standing_out(area, bands, grid, settings.noise_sigmas, tracking)
     evidence = np.where(bands.inside, band, 0.0)
     return _Evidence(grid, density, np.cumsum(evidence, axis=1), evidence > 0.0, area, first)
 
 
-def _allowance(null_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np.intp]) -> FloatArray:
-    """A band's spread under the ground alone: sqrt(2) per busy bin in quadrature (a chi-square's), and
-    one unit more, so that a stray event on empty ground is not evidence."""
-    out: FloatArray = np.sqrt(2.0 * _band_sums(null_cs, lo, hi) + 1.0)
+def _allowance(null_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np.intp],
+               visible: FloatArray | float) -> FloatArray:
+    """A band's spread under the ground alone: sqrt(2) per busy bin in quadrature (a chi-square's), as
+    far as a still cable would be visible there, and one unit more, so that a stray event on empty
+    ground is not evidence."""
+    out: FloatArray = np.sqrt(2.0 * _band_sums(null_cs, lo, hi) * visible + 1.0)
     return out
 
 
@@ -193,7 +207,7 @@ class RayDetector:
     def __init__(self, pencil: Pencil, settings: RaySettings) -> None:
         self.pencil = pencil
         self.settings = settings
-        self._bands = _bands(pencil.area, pencil.half_width, settings.background_rays)
+        self._bands = _bands(pencil.area, pencil.half_width, pencil.cable_share, settings.background_rays)
         self._blocks: dict[tuple[int, int], _Bands] = {}
         self._reach = int(pencil.half_width.max()) + settings.background_rays + 1
 
@@ -212,7 +226,8 @@ class RayDetector:
         if predicted_uv is not None:
             first, last = self._block(predicted_uv, gate)
             bands = self._block_bands(first, last)
-        ev = _evidence(pencil.area[first:last], bands, grid[first:last], settings, first)
+        ev = _evidence(pencil.area[first:last], bands, grid[first:last], settings, first,
+                       tracking=predicted_uv is not None)
         running = ev.running
         candidates = running if predicted_uv is None else np.where(
             _gate(pencil, running.shape, predicted_uv, gate, first), running, -np.inf)
@@ -243,8 +258,9 @@ class RayDetector:
         if bands is None:
             if len(self._blocks) >= BLOCKS_KEPT:
                 self._blocks.clear()
-            bands = self._blocks[key] = _bands(self.pencil.area[first:last], self.pencil.half_width[first:last],
-                                               self.settings.background_rays)
+            pencil = self.pencil
+            bands = self._blocks[key] = _bands(pencil.area[first:last], pencil.half_width[first:last],
+                                               pencil.cable_share[first:last], self.settings.background_rays)
         return bands
 
     def events_near(self, window: PencilWindow, uv: tuple[float, float]) -> float:
