@@ -12,7 +12,9 @@ the image to the load, so the score of "the load is at cell j of ray k" is the s
 the ray's start to j: a gap in the cable costs what it lacks, a stretch of ground beyond the load costs
 its noise, and ground texture lined up with the cable past the load does not add up. The best end of
 each ray is the maximum of that running sum; the cable is the best ray within the gate of where the
-track expects the load (any ray while acquiring, when its score must stand out by min_sigmas from the
+track expects the load, less a Gaussian prior's cost of the distance from where it expects it (the gate
+being three sigmas), and while tracking a cell the cable could not show itself in costs little (see
+_standing_out) (any ray while acquiring, when its score must stand out by min_sigmas from the
 spread of the other rays that show a run at all), its end lies inside the image (a line on the ground
 runs on to the far border; a load does not), and it is a cable hanging into view: at least
 min_length_px of it supported, and (acquiring) at least min_support of its cells from the border to
@@ -187,16 +189,26 @@ def _allowance(null_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np
     return out
 
 
-def _gate(pencil: Pencil, shape: tuple[int, int], predicted_uv: tuple[float, float], gate_px: float,
-          first: int = 0) -> npt.NDArray[np.bool_]:
-    """The bins (from `first`) and cells whose centre lies within gate_px of the predicted end."""
+def _distance2(pencil: Pencil, shape: tuple[int, int], predicted_uv: tuple[float, float], first: int = 0
+               ) -> FloatArray:
+    """Per bin (from `first`) and cell, the squared distance (px^2) of its centre from the predicted end."""
     ray_p, s_p = pencil.coordinates(*predicted_uv)
     ray = pencil.ray_lo + (first + np.arange(shape[0]) + 0.5) * pencil.step
     s = pencil.s_lo + (np.arange(shape[1]) + 0.5) * pencil.cell_px
     across = (ray - ray_p) * (1.0 if pencil.at_infinity else abs(s_p))
-    return np.asarray((across[:, None] ** 2 + (s[None, :] - s_p) ** 2) <= gate_px * gate_px)
+    out: FloatArray = across[:, None] ** 2 + (s[None, :] - s_p) ** 2
+    return out
 
 
+def _gate(pencil: Pencil, shape: tuple[int, int], predicted_uv: tuple[float, float], gate_px: float,
+          first: int = 0) -> npt.NDArray[np.bool_]:
+    """The bins (from `first`) and cells whose centre lies within gate_px of the predicted end."""
+    return np.asarray(_distance2(pencil, shape, predicted_uv, first) <= gate_px * gate_px)
+
+
+# The gate is three sigmas of the track's prediction: within it, an end further from the prediction
+# needs that much more evidence (a Gaussian prior, in the evidence's chi-square units).
+GATE_SIGMAS = 3.0
 # Gated blocks of rays whose bands are kept (the gate moves slowly: the same few blocks recur).
 BLOCKS_KEPT = 256
 
@@ -229,10 +241,12 @@ class RayDetector:
         ev = _evidence(pencil.area[first:last], bands, grid[first:last], settings, first,
                        tracking=predicted_uv is not None)
         running = ev.running
-        candidates = running if predicted_uv is None else np.where(
-            _gate(pencil, running.shape, predicted_uv, gate, first), running, -np.inf)
+        candidates = running
+        if predicted_uv is not None:
+            d2 = _distance2(pencil, running.shape, predicted_uv, first)
+            candidates = np.where(d2 <= gate * gate, running - d2 / (gate / GATE_SIGMAS) ** 2, -np.inf)
         ray, cell = divmod(int(np.argmax(candidates)), running.shape[1])
-        score = float(candidates[ray, cell])
+        score = float(running[ray, cell])
         if not score > 0.0:
             return None
         sigmas = math.nan
