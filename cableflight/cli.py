@@ -174,6 +174,9 @@ def _add_sitl(sub: Any) -> None:
                       help="default: SITL's CMAC field")
     sitl.add_argument("--wind", type=float, default=0.0, metavar="M_S", help="mean wind from the west")
     sitl.add_argument("--gust", type=float, default=0.0, metavar="M_S", help="gust standard deviation")
+    sitl.add_argument("--signing-key-file", metavar="FILE",
+                      help="sign every link with this MAVLink 2 key (32 raw bytes or 64 hex digits) and drop "
+                           "frames without a good signature, as ArduPilot does once SETUP_SIGNING set one")
     sitl.add_argument("--seed", type=_seed, default=0, metavar="K")
 
 

@@ -22,6 +22,7 @@ def sitl(args: argparse.Namespace) -> int:
     """cableflight sitl: the simulated ArduCopter on TCP, where SITL listens, until interrupted."""
     import asyncio
 
+    from cableflight.mavlink.autopilot import read_signing_key
     from cableflight.sim.plant import Plant, PlantState, plant_params_from_config
     from cableflight.sim.sitl_server import SitlServer
     from cableflight.sim.vehicle import SimulatedCopter
@@ -30,8 +31,10 @@ def sitl(args: argparse.Namespace) -> int:
     params = plant_params_from_config(config, (args.wind, 0.0, 0.0), args.gust, hover_learns_load=True)
     vehicle = SimulatedCopter(Plant(params, PlantState.at_rest([0.0, 0.0, 0.0]), seed=args.seed), args.home,
                               seed=args.seed)
-    server = SitlServer(vehicle, args.host, args.port, args.speedup)
-    print(f"simulated ArduCopter on tcp:{args.host}:{args.port} (speedup {args.speedup:g}); Ctrl-C stops it",
+    key = read_signing_key(args.signing_key_file, "sitl --signing-key-file")
+    server = SitlServer(vehicle, args.host, args.port, args.speedup, signing_key=key)
+    print(f"simulated ArduCopter on tcp:{args.host}:{args.port} (speedup {args.speedup:g}"
+          f"{', signed' if key else ''}); Ctrl-C stops it",
           file=sys.stderr)
     try:
         asyncio.run(server.run())

@@ -95,7 +95,7 @@ class Autopilot:
 
     @classmethod
     def from_config(cls, config: MavlinkConfig, request_cable_truth: bool = False) -> Autopilot:
-        return cls(config.connect, config.target_system, config.max_rate_hz, _signing_key(config.signing_key_file),
+        return cls(config.connect, config.target_system, config.max_rate_hz, read_signing_key(config.signing_key_file),
                    request_cable_truth)
 
     def _update(self, msg: Any) -> None:
@@ -121,14 +121,15 @@ class Autopilot:
         return {"WPNAV_SPEED_UP": m.speed_up_cm_s, "WPNAV_SPEED_DN": m.speed_dn_cm_s}
 
 
-def _signing_key(path: str | None) -> bytes | None:
-    """The 32-byte key from a file holding it raw or as 64 hex digits; ConfigError naming the file."""
+def read_signing_key(path: str | None, where: str = "[mavlink] signing_key_file") -> bytes | None:
+    """The 32-byte key from a file holding it raw or as 64 hex digits; ConfigError naming the file (and
+    where it was given)."""
     if path is None:
         return None
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
-        raise ConfigError(f"[mavlink] signing_key_file: {path}: {exc.strerror or exc}") from None
+        raise ConfigError(f"{where}: {path}: {exc.strerror or exc}") from None
     text = raw.strip()
     if len(text) == 64:
         try:
@@ -137,4 +138,4 @@ def _signing_key(path: str | None) -> bytes | None:
             pass
     if len(raw) == 32:
         return raw
-    raise ConfigError(f"[mavlink] signing_key_file: {path}: need 32 raw bytes or 64 hex digits, got {len(raw)} bytes")
+    raise ConfigError(f"{where}: {path}: need 32 raw bytes or 64 hex digits, got {len(raw)} bytes")

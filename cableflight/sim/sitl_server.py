@@ -4,6 +4,12 @@ One asyncio task steps the physics in fixed steps of sim time, `speedup` times f
 clock, and sends the telemetry streams to every connected client; each connection's reader answers what
 its client sends. Faults (VehicleFaults) are applied here, on the wire: dropped, delayed and corrupted
 frames.
+
+MAVLink 2 signing is per link, as ArduPilot's GCS_Signing does it: once a key is set (at start, or by a
+SETUP_SIGNING any link may send while it is accepted; an all-zero key and timestamp clear it), every
+frame going out is signed and every frame coming in without a good signature is dropped, but for
+RADIO_STATUS and RADIO. ArduPilot also takes unsigned frames on its first serial port (USB on a flight
+controller, 5760 in its SITL); this vehicle's port stands for a telemetry port, where it does not.
 """
 
 from __future__ import annotations
@@ -30,22 +36,43 @@ READ_BYTES = 65536
 MAX_BUFFERED_BYTES = 1 << 20  # a client that stops reading is dropped, not buffered without end
 
 
+# What ArduPilot takes unsigned on a signed link (GCS_Signing.cpp, accept_list): a radio's own reports.
+ACCEPTED_UNSIGNED = frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS, mav.MAVLINK_MSG_ID_RADIO})
+
+
+def _accept_unsigned(_codec: Any, msg_id: int) -> bool:
+    return msg_id in ACCEPTED_UNSIGNED
+
+
 @dataclass(eq=False)
 class _Client:
     writer: asyncio.StreamWriter
+    link_id: int
     link: Any = field(default=None)
 
     def __post_init__(self) -> None:
         self.link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
         self.link.robust_parsing = True
 
+    def sign_with(self, key: bytes | None) -> None:
+        signing = self.link.signing
+        signing.secret_key = key
+        signing.sign_outgoing = key is not None
+        signing.link_id = self.link_id
+        signing.allow_unsigned_callback = _accept_unsigned if key is not None else None
+        if key is not None and not signing.timestamp:
+            signing.timestamp = int((time.time() - 1420070400) * 1e5)  # 10 us since 2015, as MAVLink signs
+
 
 class SitlServer:
     """Serve `vehicle` on host:port until cancelled; `speedup` > 1 runs sim time faster than the wall."""
 
     def __init__(self, vehicle: SimulatedCopter, host: str = "127.0.0.1", port: int = 5760,
-                 speedup: float = 1.0) -> None:
+                 speedup: float = 1.0, signing_key: bytes | None = None) -> None:
         self.vehicle, self.host, self.port, self.speedup = vehicle, host, port, speedup
+        self.signing_key = signing_key
+        self.rejected_unsigned = 0  # frames dropped for a missing or bad signature
+        self._links = 0
         self._clients: set[_Client] = set()
         self._server: asyncio.Server | None = None
         self.ready = asyncio.Event()
@@ -91,8 +118,17 @@ class SitlServer:
                 start_wall, start_sim = time.monotonic(), self.vehicle.now_s
             await asyncio.sleep(WALL_TICK_S)
 
+    def set_signing_key(self, key: bytes | None) -> None:
+        """Sign every link with this key from now on (None: unsigned), as SETUP_SIGNING does."""
+        self.signing_key = key
+        for client in self._clients:
+            client.sign_with(key)
+        log.info("sitl_signing", enabled=key is not None)
+
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        client = _Client(writer)
+        self._links += 1
+        client = _Client(writer, self._links % 256)
+        client.sign_with(self.signing_key)
         self._clients.add(client)
         peer = writer.get_extra_info("peername")
         log.info("sitl_client_connected", peer=str(peer))
@@ -100,6 +136,11 @@ class SitlServer:
             while data := await reader.read(READ_BYTES):
                 for msg in client.link.parse_buffer(data) or []:
                     if msg.get_type() == "BAD_DATA":
+                        if "signature" in str(getattr(msg, "reason", "")):
+                            self.rejected_unsigned += 1
+                        continue
+                    if msg.get_type() == "SETUP_SIGNING":
+                        self._setup_signing(msg)
                         continue
                     self._send(client, self.vehicle.receive(msg))
         except (ConnectionError, OSError):
@@ -111,6 +152,14 @@ class SitlServer:
                 async with asyncio.timeout(CLOSE_TIMEOUT_S):
                     await writer.wait_closed()
             log.info("sitl_client_disconnected", peer=str(peer))
+
+    def _setup_signing(self, msg: Any) -> None:
+        key = bytes(msg.secret_key)
+        cleared = not any(key) and msg.initial_timestamp == 0
+        self.set_signing_key(None if cleared else key)
+        if not cleared:
+            for client in self._clients:
+                client.link.signing.timestamp = max(client.link.signing.timestamp, int(msg.initial_timestamp))
 
     def _broadcast(self, messages: list[Any]) -> None:
         for client in list(self._clients):

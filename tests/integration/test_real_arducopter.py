@@ -1,5 +1,6 @@
 """Against a real ArduCopter SITL (../shared/sitl, V4.7.0-dev): the parameters preflight audits are there,
-and a vehicle set up to read the thrust field as thrust is refused."""
+a vehicle set up to read the thrust field as thrust is refused, missions round-trip, and with a signing
+key set it obeys only the daemon's signed frames."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import asyncio
 import contextlib
 import socket
 import subprocess
+import time
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
@@ -16,6 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from cableflight.cli import main
 from cableflight.daemon.preflight import AUDITED_PARAMS
+from cableflight.mavlink.ardupilot import CopterMode
 from cableflight.mavlink.autopilot import Autopilot
 from cableflight.mission.files import read_mission
 from cableflight.mission.preflight import PreflightSnapshot, check
@@ -124,3 +127,58 @@ def test_real_arducopter_stores_every_item_a_ground_station_writes(tmp_path: Pat
     servo = back.items[5]
     assert (servo.param1, servo.param2) == (9.0, 1900.0)
     assert back.items[2].z == pytest.approx(8.0)
+
+
+def test_real_arducopter_with_a_signing_key_obeys_the_daemons_signed_frames_only(tmp_path: Path) -> None:
+    """SETUP_SIGNING over SERIAL0 (ArduPilot takes it unsigned there, its USB port); then on SERIAL1 a
+    stranger's unsigned SET_MODE and COMMAND_LONG, obeyed before, are dropped, and the daemon's Autopilot,
+    signing with the key, is configured and its mode change obeyed."""
+    key = bytes(range(101, 133))
+
+    async def stranger_on(port: int, mode: CopterMode) -> tuple[list[int], int]:
+        """The commands the vehicle acknowledged to an unsigned stranger asking for `mode` and a message,
+        and the mode its last heartbeat gave."""
+        reader, writer = await asyncio.open_connection("127.0.0.1", port)
+        codec, reading = mav.MAVLink(None, srcSystem=255, srcComponent=190), mav.MAVLink(None)
+        reading.robust_parsing = True
+        writer.write(mav.MAVLink_set_mode_message(1, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode)).pack(codec))
+        request = mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                   mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        writer.write(request.pack(codec))
+        acks: list[int] = []
+        heartbeats: list[int] = []
+        while len(heartbeats) < 4:  # ArduPilot's 1 Hz: long after both frames were read and judged
+            data = await reader.read(65536)
+            assert data, "SITL closed SERIAL1"
+            for m in reading.parse_buffer(data) or []:
+                if m.get_type() == "COMMAND_ACK":
+                    acks.append(m.command)
+                elif m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+                    heartbeats.append(m.custom_mode)
+        writer.close()
+        return acks, heartbeats[-1]
+
+    async def body(port: int) -> tuple[tuple[list[int], int], tuple[list[int], int]]:
+        async with _configured(port) as ap:
+            while ap.telemetry.home is None or not ap.telemetry.ekf_position_ok:
+                await asyncio.sleep(0.2)
+            before = await stranger_on(port + 2, CopterMode.ALT_HOLD)  # obeyed: the vehicle has no key
+            stamp = int((time.time() - 1420070400) * 1e5)  # now, in MAVLink's 10 us since 2015
+            ap.link.send(mav.MAVLink_setup_signing_message(1, 1, list(key), stamp))
+            await asyncio.sleep(0.5)
+        after = await stranger_on(port + 2, CopterMode.LOITER)
+        signed = Autopilot(f"tcp:127.0.0.1:{port + 2}", signing_key=key)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(signed.run())
+            async with asyncio.timeout(60.0):
+                await signed.configured.wait()
+                await signed.commander.set_mode("LOITER")
+                while signed.telemetry.mode != CopterMode.LOITER:
+                    await asyncio.sleep(0.1)
+            task.cancel()
+        return before, after
+
+    with _arducopter(tmp_path) as port:
+        (acked, mode), (acked_after, mode_after) = asyncio.run(body(port))
+    assert mav.MAV_CMD_REQUEST_MESSAGE in acked and mode == CopterMode.ALT_HOLD
+    assert acked_after == [] and mode_after == CopterMode.ALT_HOLD  # with the key set, neither was obeyed

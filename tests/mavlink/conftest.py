@@ -66,15 +66,17 @@ class Rig:
 
 @contextlib.asynccontextmanager
 async def rig(faults: VehicleFaults | None = None, position_ready_after_s: float = 0.5,
-              speedup: float = SPEEDUP) -> AsyncIterator[Rig]:
+              speedup: float = SPEEDUP, signing_key: bytes | None = None) -> AsyncIterator[Rig]:
+    """The simulated copter and the daemon's Autopilot; with signing_key both sign with it."""
     # As ArduCopter with MOT_HOVER_LEARN: its hover throttle has learnt the load, so climb rates are tracked.
     plant = Plant(PlantParams(gust_std_m_s=0.0, compensated_mass_kg=8.5), PlantState.at_rest([0.0, 0.0, 0.0]))
     vehicle = SimulatedCopter(plant, HOME, position_ready_after_s=position_ready_after_s, faults=faults)
-    server = SitlServer(vehicle, port=0, speedup=speedup)
+    server = SitlServer(vehicle, port=0, speedup=speedup, signing_key=signing_key)
     async with asyncio.TaskGroup() as tg:
         server_task = tg.create_task(server.run())
         await server.ready.wait()
-        autopilot = Autopilot(f"tcp:127.0.0.1:{server.bound_port}", request_cable_truth=True)
+        autopilot = Autopilot(f"tcp:127.0.0.1:{server.bound_port}", request_cable_truth=True,
+                              signing_key=signing_key)
         link_task = tg.create_task(autopilot.run())
         try:
             async with asyncio.timeout(SETUP_TIMEOUT_S):
