@@ -342,6 +342,7 @@ class DaemonConfig(_Section):
     source: Literal["davis", "replay", "sim"] = "davis"
     replay_file: str | None = None
     replay_speed: float = Field(default=1.0, gt=0.0, le=100.0)
+    replay_loop: bool = False
     mission_file: str | None = None
     state_dir: str = "/var/lib/cableflight"
     operator_socket: str = "/run/cableflight/operator.sock"

@@ -142,11 +142,11 @@ class ReplayFeed:
     name = "replay"
     wants_cable_truth = False
 
-    def __init__(self, path: Path, intake: EventIntake, speed: float) -> None:
+    def __init__(self, path: Path, intake: EventIntake, speed: float, loop: bool = False) -> None:
         from cableflight.events.formats import read_events
         from cableflight.events.replay import ReplaySource
 
-        self.source = ReplaySource(read_events(path).events, intake, speed=speed)
+        self.source = ReplaySource(read_events(path).events, intake, speed=speed, loop=loop)
         self.intake = intake
 
     async def run(self) -> None:
@@ -158,7 +158,7 @@ class ReplayFeed:
         return not self.source.done.is_set() and self.intake.event_age_s() < STALE_EVENTS_S
 
     def describe(self) -> dict[str, object]:
-        return {"delivered": self.source.delivered, "lag_s": round(self.source.lag_s, 3)}
+        return {"delivered": self.source.delivered, "laps": self.source.laps, "lag_s": round(self.source.lag_s, 3)}
 
     def subscribe(self, telemetry: TelemetryFeed) -> None:
         pass
@@ -179,7 +179,7 @@ def make_source(config: Config, intake: EventIntake, record: Callable[..., None]
     if d.source == "replay":
         if d.replay_file is None:
             raise ConfigError("[daemon] replay_file: needed with source 'replay'")
-        return ReplayFeed(Path(d.replay_file), intake, d.replay_speed)
+        return ReplayFeed(Path(d.replay_file), intake, d.replay_speed, d.replay_loop)
     from cableflight.sim.camera_source import SimCameraFeed  # only a dry run loads the simulator
 
     return SimCameraFeed(config, intake, record)

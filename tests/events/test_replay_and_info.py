@@ -75,3 +75,27 @@ def test_events_view_draws_the_stages(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "largest cluster" in printed and out.stat().st_size > 20_000
     assert main(["events", "view", str(src), "--at", "99", "--out", str(out)]) == 1
     assert "past the recording's end" in capsys.readouterr().err
+
+
+def test_a_looped_replay_starts_over_with_its_time_running_on() -> None:
+    """replay_loop: the recording again and again, each lap shifted by its span and a batch, so the stream's
+    time never goes back (the estimator's window would refuse it) and each lap is the file itself."""
+    events = _events(0.05, 20_000)
+    got: list[np.ndarray] = []
+
+    async def body() -> ReplaySource:
+        source = ReplaySource(events, got.append, speed=10.0, loop=True)
+        task = asyncio.create_task(source.run())
+        while source.laps < 3:
+            await asyncio.sleep(0.001)
+        task.cancel()
+        return source
+
+    source = asyncio.run(body())
+    stream = np.concatenate(got)
+    assert np.all(np.diff(stream["t"]) >= 0) and not source.done.is_set()
+    lap_us = int(events["t"][-1] - events["t"][0]) + source.batch_us
+    for k in range(3):
+        lap = stream[k * len(events) : (k + 1) * len(events)]
+        np.testing.assert_array_equal(lap["t"] - k * lap_us, events["t"])
+        np.testing.assert_array_equal(lap[["x", "y", "p"]], events[["x", "y", "p"]])
