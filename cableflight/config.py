@@ -74,8 +74,9 @@ class CableConfig(_Section):
     attach_B: Vector3 = (0.0, 0.0, 0.0)
     diameter_m: float = Field(default=0.006, gt=0.0, le=0.1)
     # The seen end lies this far beyond the cable's end along it (the load's top is hidden under its
-    # outline); h(u, v) puts it at length_m + end_offset_m. Calibrate against known angles.
-    end_offset_m: float = Field(default=0.0, ge=0.0, le=1.0)
+    # outline); h(u, v) puts it at length_m + end_offset_m. The default fits a typical load (the paper's
+    # 0.5 kg bag, about 10 cm across: its radius). Calibrate against known angles.
+    end_offset_m: float = Field(default=0.05, ge=0.0, le=1.0)
     load_mass_kg: float = Field(default=0.5, gt=0.0)
 
 

@@ -156,6 +156,12 @@ def _cable_events(t0_us: int, t1_us: int, v_end: int, rng: np.random.Generator) 
     return _swung_cable_events(t0_us, t1_us, (173, v_end), rng)
 
 
+def _bare(estimator: dict[str, object] | None = None) -> Config:
+    """The defaults, with the [estimator] settings given, for the synthetic cables below: bare lines, with
+    no load at their end to step back from (end_offset_m = 0)."""
+    return Config.model_validate({"estimator": estimator or {}, "cable": {"end_offset_m": 0.0}})
+
+
 def _updates(
     est: CableEstimator, ends: Sequence[int | None], rng: np.random.Generator, first: int = 0
 ) -> Iterator[tuple[int, CableEstimate]]:
@@ -189,7 +195,7 @@ def _last(updates: Iterator[tuple[int, CableEstimate]]) -> CableEstimate:
 
 
 def test_an_end_that_jumps_outwards_is_measured_but_not_held_against_the_walk_back() -> None:
-    config = _rules(Config())
+    config = _rules(_bare())
     steady = [150] * 120  # longer than the Bezier's history: the track is established, holds may start
     # A load end gone quiet (the walk falls 30 px short, nothing beyond): once the 25 ms window holds
     # none of the old end's events (5 updates), the end is held where it was last seen.
@@ -208,7 +214,7 @@ def test_an_end_that_jumps_outwards_is_measured_but_not_held_against_the_walk_ba
 def test_after_a_loss_a_short_end_is_not_held_until_the_new_track_is_established() -> None:
     # The same quiet load end as above, but after the cable was lost for longer than reacquire_after
     # updates and found again: what a new track sees first may be ground, so it holds nothing yet.
-    config = Config.model_validate({})
+    config = _bare()
     window_updates = round(config.estimator.window_ms / config.estimator.update_period_ms)
     lost = [None] * (window_updates + config.estimator.reacquire_after + 2)  # the window drains first
     est = CableEstimator(config)
@@ -221,7 +227,7 @@ def test_an_end_falling_back_in_quick_steps_is_held_until_the_load_can_have_move
     # longer walk: each step is within the hold's allowance, but both together are faster than the
     # load moves. Taken as the end last seen, the first step carried the hold's reference up the cable
     # and the second was not held either (the walk's end straight away).
-    config = _rules(Config())
+    config = _rules(_bare())
     est = CableEstimator(config)
     seen = _run(est, [150] * 120 + [167] * 3 + [184] * 10, np.random.default_rng(3))
     steps = [round(v) for v in seen[120:]]
@@ -238,7 +244,7 @@ def test_a_quiet_load_end_is_held_once_the_track_has_lasted_a_share_of_the_bezie
     # The quiet load end of the first test, on a track 50 detections old (the Bezier holds 100, the
     # hold starts at HOLD_AFTER_HISTORY_SHARE = 40 %): held. On one 30 detections old it may still be
     # on ground texture, and nothing is held yet.
-    config = _rules(Config())
+    config = _rules(_bare())
     seen = _run(CableEstimator(config), [150] * 50 + [180] * 8, np.random.default_rng(1))
     assert all(v == pytest.approx(150.0, abs=3.0) for v in seen[-3:])
     seen = _run(CableEstimator(config), [150] * 30 + [180] * 8, np.random.default_rng(1))
@@ -249,7 +255,7 @@ def test_an_end_last_seen_off_the_line_does_not_hold_the_reference_back() -> Non
     # The end last seen (a take-over elsewhere, 90 px to the side) is no place along this line: an end
     # short of its projection is a different cable position, not a fall back, and becomes the reference.
     # On the line, the same shortfall (30 px in 5 ms) is a fall back.
-    est = CableEstimator(Config.model_validate({}))
+    est = CableEstimator(_bare())
     line = CableLine(np.array([173.0, 260.0]), np.array([0.0, -1.0]))
     est.track.last_seen, est.track.last_seen_us = (173.0, 120.0), 1_000_000
     end_short = np.array([173.0, 150.0])
@@ -262,12 +268,12 @@ def test_once_the_track_has_lasted_the_pendulum_predicts_where_the_cable_is() ->
     """A still cable seen with its end at v = 150: after pendulum_after detections the prediction is the
     pendulum's, started from the smoother and seen through the camera, and it lies on the seen end."""
     rng = np.random.default_rng(5)
-    est = CableEstimator(Config.model_validate({}))
+    est = CableEstimator(_bare())
     seen = _run(est, [150] * 80, rng)
     assert est.pendulum.started and est.last_prediction is not None and est.last_measurement is not None
     u, v = est.last_prediction
     assert abs(u - est.last_measurement.u) < 1.0 and abs(v - seen[-1]) < 1.5
-    off = CableEstimator(Config.model_validate({"estimator": {"pendulum_after": 0}}))
+    off = CableEstimator(_bare({"pendulum_after": 0}))
     _run(off, [150] * 80, rng)
     assert not off.pendulum.started
 
@@ -291,7 +297,7 @@ def test_a_young_track_that_jumped_starts_the_pendulum_at_rest() -> None:
     near part): the smoother reads a swing into the jump and fits its history badly (7 px RMS), and the
     pendulum does not take that rate. Its prediction 100 ms on has moved only as a pendulum released at
     rest does (g / l sin(out) t^2 / 2), not at the smoother's 370 px/s."""
-    est = CableEstimator(Config.model_validate({}))
+    est = CableEstimator(_bare())
     t_now, estimate = _until_the_pendulum_starts(est, [150] * 25 + [180] * 40, np.random.default_rng(7))
     assert estimate.valid and est.last_fit is not None
     assert float(np.hypot(est.last_fit.u_dot, est.last_fit.v_dot)) > 200.0
@@ -308,7 +314,7 @@ def test_a_smoothly_swinging_track_starts_the_pendulum_with_the_smoothers_rate()
     """The load end moving steadily, 1 px an update (200 px/s, the indoor rig's swing): the smoother fits
     its history to a fraction of a pixel, and the pendulum starts with its rate rather than at rest,
     which would leave it behind the swing (indoor seed 11: 1.13 deg of phi_L against 0.15)."""
-    est = CableEstimator(Config.model_validate({}))
+    est = CableEstimator(_bare())
     t_now, _ = _until_the_pendulum_starts(est, [150 + k for k in range(65)], np.random.default_rng(7))
     assert est.last_fit is not None
     z_B = np.array([0.0, 0.0, 1.0])
@@ -324,7 +330,7 @@ def test_the_pendulum_is_the_estimate_once_it_has_settled() -> None:
     """Until the pendulum has taken pendulum_estimate_after corrections since its start the estimate is
     the smoother's; from then on the pendulum's state at the update time, and the end pixel is where the
     camera sees that direction's load."""
-    est = CableEstimator(Config.model_validate({}))
+    est = CableEstimator(_bare())
     settle = est.config.estimator.pendulum_estimate_after
     before = after = 0
     for t_now, estimate in _updates(est, [150 + k // 4 for k in range(150)], np.random.default_rng(3)):
@@ -350,7 +356,7 @@ def test_the_pendulum_is_the_estimate_once_it_has_settled() -> None:
 def test_a_track_re_acquired_within_the_coast_keeps_the_settled_pendulum_one_after_it_starts_afresh() -> None:
     coast_updates = 50  # pendulum_coast_ms = 250 by default
     settled = [150] * 160
-    est = CableEstimator(_rules(Config()))
+    est = CableEstimator(_rules(_bare()))
     _run(est, settled + [None] * 20, np.random.default_rng(6))
     assert est.last_prediction is None  # re-acquiring: no gate...
     assert est.pendulum.started  # ...but nothing has been seen elsewhere: the old track's state is carried
@@ -358,7 +364,7 @@ def test_a_track_re_acquired_within_the_coast_keeps_the_settled_pendulum_one_aft
     _run_from(est, 180, [150] * 10, np.random.default_rng(7))
     assert est.last_prediction is not None  # tracking again (a new track, 100 ms after the loss)...
     assert est.pendulum.corrections > at_the_loss  # ...on the same pendulum, still the estimate
-    late = CableEstimator(_rules(Config()))
+    late = CableEstimator(_rules(_bare()))
     _run(late, settled + [None] * (coast_updates + 10) + [150] * 10, np.random.default_rng(6))
     assert late.last_prediction is not None  # tracking again, 300 ms after the loss...
     assert not late.pendulum.started  # ...afresh: the smoother predicts until the new track has lasted
@@ -368,7 +374,7 @@ def test_a_still_cable_coasts_on_the_settled_pendulum_not_on_the_smoother() -> N
     """No events for 200 ms (a cable hanging still): the smoother lapses after max_measurement_age_ms,
     the settled pendulum's estimate stays valid until pendulum_coast_ms after its last correction, and
     the direction it gives is where the cable was."""
-    config = Config.model_validate({"estimator": {"max_measurement_age_ms": 60.0, "pendulum_coast_ms": 150.0}})
+    config = _bare({"max_measurement_age_ms": 60.0, "pendulum_coast_ms": 150.0})
     est = CableEstimator(config)
     rng, period = np.random.default_rng(8), est.update_period_us
     estimate = _last(_updates(est, [150] * 160, rng))
@@ -400,7 +406,7 @@ def test_a_quiet_cable_keeps_its_track_and_its_estimate() -> None:
     the gate stays where the cable is, the settled pendulum stays the estimate, valid throughout, and
     when the cable moves again the same track (the same pendulum) takes it. The cable hangs straight
     (a still cable held off the vertical would swing in the model, as it would in the air)."""
-    config = Config.model_validate({"estimator": {"max_measurement_age_ms": 60.0}})
+    config = _bare({"max_measurement_age_ms": 60.0})
     est = CableEstimator(config)
     track, period, rng = AttitudeTrack.level(), est.update_period_us, np.random.default_rng(9)
     estimate = _last(_updates(est, [HANGING_V] * 160, rng))
@@ -427,7 +433,7 @@ def test_a_cable_gone_from_the_gate_is_not_quiet() -> None:
     each other show up 60 px to either side (beyond the gate; neither dominant, so neither takes over):
     that is no still cable. Those updates are misses and the track is re-acquired, not held at the
     empty gate with a valid estimate."""
-    est = CableEstimator(_rules(Config()))
+    est = CableEstimator(_rules(_bare()))
     track, period, rng = AttitudeTrack.level(), est.update_period_us, np.random.default_rng(10)
     _run(est, [HANGING_V] * 160, rng)
     assert est.pendulum.corrections >= est.config.estimator.pendulum_estimate_after
@@ -449,7 +455,7 @@ def test_before_the_smoother_is_valid_one_short_end_does_not_move_the_gate() -> 
     """A young track (the smoother is valid only after 200 ms): the prediction is the median of the last
     ends seen, so the first update that sees the walk stop 30 px short leaves it at the load; the
     third in a row moves it there."""
-    est = CableEstimator(Config.model_validate({}))
+    est = CableEstimator(_bare())
     ends, seen, predicted = [150] * 12 + [None] * 5 + [180] * 4, [], []
     for _, estimate in _updates(est, ends, np.random.default_rng(7)):
         assert not estimate.valid
