@@ -40,6 +40,7 @@ class Route:
         self.leg_start_m: FloatArray | None = None  # where the leg to it began (the NMPC steers along it)
         self.target_yaw = 0.0
         self.waypoint = 0
+        self._references: tuple[tuple[float, ...], FloatArray] | None = None  # for the offset they were made at
 
     def offset(self) -> FloatArray:
         """The mission's home in the autopilot's local ENU (zero until the autopilot's home is known)."""
@@ -49,17 +50,26 @@ class Route:
         return np.asarray(enu_from_geodetic(*self.mission.home, home))
 
     def references(self) -> FloatArray | None:
-        """The mission's flying points in the autopilot's local frame, up to a landing item."""
+        """The mission's flying points in the autopilot's local frame, up to a landing item (read-only).
+
+        Worked out once for each home the autopilot gives: the control advances the route every step, and
+        a survey of hundreds of waypoints took milliseconds of geodesy a step (60 targets/s, not 95, on a
+        460-waypoint patrol, tools/bench/soak.py)."""
         if self.mission is None:
             return None
         offset = self.offset()
-        refs = self.mission.reference_points() + offset
-        flying = [refs[0]]
-        for point in refs[1:]:
-            if point[2] - offset[2] < LANDING_BELOW_M:
-                break
-            flying.append(point)
-        return np.array(flying)
+        key = tuple(float(v) for v in offset)
+        if self._references is None or self._references[0] != key:
+            refs = self.mission.reference_points() + offset
+            flying = [refs[0]]
+            for point in refs[1:]:
+                if point[2] - offset[2] < LANDING_BELOW_M:
+                    break
+                flying.append(point)
+            points = np.array(flying)
+            points.setflags(write=False)
+            self._references = (key, points)
+        return self._references[1]
 
     def begin(self) -> None:
         """Streaming starts: the first waypoint after the take-off point, or hold here without a mission."""

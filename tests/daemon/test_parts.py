@@ -30,7 +30,7 @@ from cableflight.flightlog import FlightLog
 from cableflight.mavlink.autopilot import Autopilot
 from cableflight.mavlink.telemetry import Telemetry
 from cableflight.mission.failsafe import Tier, Verdict, limits_from_config
-from cableflight.mission.plan import Fence
+from cableflight.mission.plan import Fence, Mission
 from cableflight.mission.states import Event, FlightState, OperatorStart, SafetyVerdict
 from cableflight.runtime.sd_notify import Notifier
 from cableflight.runtime.sources import EventIntake
@@ -116,6 +116,24 @@ def test_the_route_flies_the_square_waypoint_by_waypoint_and_ends_at_its_last() 
         assert step is not None
         reached.append((step.index, step.last))
     assert reached == [(1, False), (2, False), (3, False), (4, True)]
+
+
+def test_the_route_works_its_points_out_once_for_each_home(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The control advances the route every step: the mission's geodesy is not redone each time, only
+    when the autopilot's home moves."""
+    tm = _telemetry_at((0.0, 0.0, 5.0))
+    route = Route(square_mission(side_m=5.0, height_m=5.0), tm, reached_m=0.3, settled_m_s=0.5, max_lead_m=2.0)
+    calls = []
+    original = Mission.reference_points
+    monkeypatch.setattr(Mission, "reference_points", lambda self: calls.append(1) or original(self))
+    first = route.references()
+    route.begin()
+    for _ in range(100):
+        route.advance(np.zeros(9))
+    assert route.references() is first and len(calls) == 1 and first is not None and not first.flags.writeable
+    tm.home = (DEFAULT_HOME[0] + 1e-4, DEFAULT_HOME[1], DEFAULT_HOME[2])  # the autopilot's home moved (11 m)
+    moved = route.references()
+    assert len(calls) == 2 and moved is not None and np.allclose(moved[:, 1], first[:, 1] - 11.1, atol=0.1)
 
 
 def test_the_route_restarts_its_leg_where_the_vehicle_is() -> None:
