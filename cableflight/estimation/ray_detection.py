@@ -10,16 +10,18 @@ one, for empty ground) times the dispersion the rays scored show, their counts' 
 A cell's evidence is its excess less noise_sigmas of that noise. The cable runs from where it enters
 the image to the load, so the score of "the load is at cell j of ray k" is the sum of the evidence from
 the ray's start to j: a gap in the cable costs what it lacks, a stretch of ground beyond the load costs
-its noise, and ground texture lined up with the cable past the load does not add up. The best end of
-each ray is the maximum of that running sum; the cable is the best ray within the gate of where the
-track expects the load, less a Gaussian prior's cost of the distance from where it expects it (the gate
-being three sigmas), and while tracking a cell the cable could not show itself in costs little (see
-_standing_out) (any ray while acquiring, when its score must stand out by min_sigmas from the
-spread of the other rays that show a run at all), its end lies inside the image (a line on the ground
-runs on to the far border; a load does not), and it is a cable hanging into view: at least
-min_length_px of it supported, and (acquiring) at least min_support of its cells from the border to
-the end (a cable moving in the image makes events along its whole length; texture lined up with a ray
-for a stretch does not).
+its noise, and ground texture lined up with the cable past the load does not add up. While tracking, a
+cell where even a still cable could not show itself (its far part, thinner than a pixel, over busy
+ground) costs only the allowance's floor (see _standing_out).
+
+The best end of each ray is the maximum of that running sum. Tracking, the cable is the best end within
+the gate about where the track expects the load, less a Gaussian prior's cost of its distance from there
+(the gate being three sigmas); acquiring, it is the best of all rays, and its score must stand out by
+min_sigmas from the spread of the other rays that show a run at all. Either way its end lies inside the
+image (a line on the ground runs on to the far border; a load does not), and it is a cable hanging into
+view: at least min_length_px of it supported, and (acquiring) at least min_support of its cells from the
+border to the end (a cable moving in the image makes events along its whole length; texture lined up
+with a ray for a stretch does not).
 """
 
 from __future__ import annotations
