@@ -36,9 +36,11 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from latency import _config, _recording, _vehicle  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 from record import append_section  # noqa: E402
 
 from cableflight.daemon import Daemon  # noqa: E402
+from cableflight.mavlink.autopilot import Autopilot  # noqa: E402
 from cableflight.mission.geodesy import geodetic_from_enu  # noqa: E402
 from cableflight.mission.plan import (  # noqa: E402
     FRAME_GLOBAL_RELATIVE_ALT,
@@ -55,6 +57,7 @@ from cableflight.sim.recording import config_toml  # noqa: E402
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
 MIN_TARGETS_PER_S = 50.0
+MAH_PER_MINUTE = 1000  # the simulated copter's draw on patrol, with a margin (16 Ah: 24 minutes to 24 %)
 MAX_RSS_GROWTH = 0.05
 
 
@@ -82,6 +85,19 @@ def patrol(minutes: float, leg_m: float = 15.0, height_m: float = 3.0) -> Missio
                                  y=float(lon), z=height_m))
     items.append(MissionItem(len(items) + 1, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND))
     return Mission(DEFAULT_HOME, tuple(items), Fence())
+
+
+async def _battery_for(port: int, minutes: float) -> None:
+    """A pack for the soak: the simulated copter's 16 Ah lasted 24 minutes of patrol before the daemon's
+    battery tier (rightly) took it home. BATT_CAPACITY set as a ground station would, before the daemon
+    connects."""
+    ap = Autopilot(f"tcp:127.0.0.1:{port}")
+    async with asyncio.TaskGroup() as tg:
+        task = tg.create_task(ap.run())
+        async with asyncio.timeout(60):
+            await ap.configured.wait()
+            await ap.commander.set_param("BATT_CAPACITY", MAH_PER_MINUTE * (minutes + 10), mav.MAV_PARAM_TYPE_INT32)
+        task.cancel()
 
 
 def _rss_mb(pid: int) -> float:
@@ -171,6 +187,7 @@ def main() -> int:
         config_file.write_text(config_toml(config), encoding="utf-8")
         port = free_port()
         with _vehicle(config_file, port):
+            asyncio.run(_battery_for(port, args.minutes))
             daemon = Daemon(config, patrol(args.minutes), connect=f"tcp:127.0.0.1:{port}", auto_start=True,
                             state_dir=state, operator_socket=state / "op.sock")
 
@@ -191,7 +208,8 @@ def main() -> int:
         args.json.write_text(json.dumps([asdict(s) for s in samples], indent=1), encoding="utf-8")
     if not args.no_append:
         append_section("reliability.md", "Soak, the daemon under a looped 3 Mev/s recording",
-                       f"{args.minutes:g} minutes against the simulated copter, sampled every {args.sample_s:g} s; "
+                       f"{samples[-1].t_s / 60:.1f} of {args.minutes:g} minutes against the simulated copter, "
+                       f"sampled every {args.sample_s:g} s; "
                        "frames/s counts every frame the daemon sent (attitude targets, and a heartbeat a "
                        "second).", table)
     return 0 if all(ok for _, _, ok in verdicts) else 1
