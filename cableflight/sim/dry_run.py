@@ -71,6 +71,19 @@ def leg_mission(east_m: float = 25.0, height_m: float = 4.0, fence: Fence | None
     return Mission(home, items, fence or Fence())
 
 
+def patrol_mission(legs: int, leg_m: float = 15.0, height_m: float = 3.0,
+                   home: tuple[float, float, float] = DEFAULT_HOME) -> Mission:
+    """Take off, then to and fro along leg_m east of home `legs` times, then land (the soak's long flight)."""
+    ends = [geodetic_from_enu(np.array([east, 0.0, 0.0]), home) for east in (leg_m, 0.0)]
+    items = [MissionItem(1, FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, z=height_m)]
+    for k in range(legs):
+        lat, lon, _ = ends[k % 2]
+        items.append(MissionItem(len(items) + 1, FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, x=float(lat), y=float(lon),
+                                 z=height_m))
+    items.append(MissionItem(len(items) + 1, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND))
+    return Mission(home, tuple(items), Fence())
+
+
 def dry_run_config() -> Config:
     """The built-in configuration of a dry run: the camera, cable and estimator of the indoor scene, whose
     accuracy the estimator's benchmark measures (a 1.7 m cable with a 4 cm load), on the default vehicle."""

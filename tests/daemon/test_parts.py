@@ -30,11 +30,11 @@ from cableflight.flightlog import FlightLog
 from cableflight.mavlink.autopilot import Autopilot
 from cableflight.mavlink.telemetry import Telemetry
 from cableflight.mission.failsafe import Tier, Verdict, limits_from_config
-from cableflight.mission.plan import Fence, Mission
+from cableflight.mission.plan import NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, Fence, Mission
 from cableflight.mission.states import Event, FlightState, OperatorStart, SafetyVerdict
 from cableflight.runtime.sd_notify import Notifier
 from cableflight.runtime.sources import EventIntake
-from cableflight.sim.dry_run import DEFAULT_HOME, leg_mission, square_mission
+from cableflight.sim.dry_run import DEFAULT_HOME, leg_mission, patrol_mission, square_mission
 
 DAEMON_DIR = Path(cableflight.daemon.__file__).parent
 
@@ -134,6 +134,16 @@ def test_the_route_works_its_points_out_once_for_each_home(monkeypatch: pytest.M
     tm.home = (DEFAULT_HOME[0] + 1e-4, DEFAULT_HOME[1], DEFAULT_HOME[2])  # the autopilot's home moved (11 m)
     moved = route.references()
     assert len(calls) == 2 and moved is not None and np.allclose(moved[:, 1], first[:, 1] - 11.1, atol=0.1)
+
+
+def test_a_patrol_goes_to_and_fro_and_the_route_flies_it_in_order() -> None:
+    """The soak's mission: take-off, `legs` waypoints alternating 15 m east and home, a landing."""
+    mission = patrol_mission(5)
+    assert [i.command for i in mission.items] == [NAV_TAKEOFF, *[NAV_WAYPOINT] * 5, NAV_LAND]
+    route = Route(mission, _telemetry_at((0.0, 0.0, 3.0)), reached_m=0.3, settled_m_s=0.5, max_lead_m=2.0)
+    refs = route.references()
+    assert refs is not None and np.allclose(refs[1:, 0], [15.0, 0.0, 15.0, 0.0, 15.0], atol=1e-3)
+    assert np.allclose(refs[:, 2], 3.0)
 
 
 def test_the_route_restarts_its_leg_where_the_vehicle_is() -> None:

@@ -34,25 +34,15 @@ import time  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import numpy as np  # noqa: E402
 from latency import _config, _recording, _vehicle  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 from record import append_section  # noqa: E402
 
 from cableflight.daemon import Daemon  # noqa: E402
 from cableflight.mavlink.autopilot import Autopilot  # noqa: E402
-from cableflight.mission.geodesy import geodetic_from_enu  # noqa: E402
-from cableflight.mission.plan import (  # noqa: E402
-    FRAME_GLOBAL_RELATIVE_ALT,
-    NAV_LAND,
-    NAV_TAKEOFF,
-    NAV_WAYPOINT,
-    Fence,
-    Mission,
-    MissionItem,
-)
+from cableflight.mission.plan import Mission  # noqa: E402
 from cableflight.mission.states import FlightState  # noqa: E402
-from cableflight.sim.dry_run import DEFAULT_HOME, free_port  # noqa: E402
+from cableflight.sim.dry_run import free_port, patrol_mission  # noqa: E402
 from cableflight.sim.recording import config_toml  # noqa: E402
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
@@ -74,17 +64,9 @@ class Sample:
     laps: int
 
 
-def patrol(minutes: float, leg_m: float = 15.0, height_m: float = 3.0) -> Mission:
-    """Take off, then to and fro along leg_m east of home, more legs than the soak can fly, then land."""
-    ends = [geodetic_from_enu(np.array([east, 0.0, 0.0]), DEFAULT_HOME) for east in (leg_m, 0.0)]
-    legs = int(minutes * 60 / 4) + 10  # a leg takes 8 s or more; twice that many is never flown out
-    items = [MissionItem(1, FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, z=height_m)]
-    for k in range(legs):
-        lat, lon, _ = ends[k % 2]
-        items.append(MissionItem(len(items) + 1, FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, x=float(lat),
-                                 y=float(lon), z=height_m))
-    items.append(MissionItem(len(items) + 1, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND))
-    return Mission(DEFAULT_HOME, tuple(items), Fence())
+def patrol(minutes: float) -> Mission:
+    """More legs of a 15 m patrol than the soak can fly (a leg takes 8 s or more; twice that many)."""
+    return patrol_mission(int(minutes * 60 / 4) + 10)
 
 
 async def _battery_for(port: int, minutes: float) -> None:
