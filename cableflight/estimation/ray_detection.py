@@ -27,6 +27,7 @@ with a ray for a stretch does not).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -211,8 +212,10 @@ def _gate(pencil: Pencil, shape: tuple[int, int], predicted_uv: tuple[float, flo
 # The gate is three sigmas of the track's prediction: within it, an end further from the prediction
 # needs that much more evidence (a Gaussian prior, in the evidence's chi-square units).
 GATE_SIGMAS = 3.0
-# Gated blocks of rays whose bands are kept (the gate moves slowly: the same few blocks recur).
-BLOCKS_KEPT = 256
+# Gated blocks of rays whose bands are kept, the least recently used let go first (the gate moves slowly:
+# the same few blocks recur). A block's bands are about 300 KB: 256 of them, cleared when full, grew the
+# worker by 80 MB as the gate wandered over the ground.
+BLOCK_BYTES_KEPT = 16 << 20
 
 
 class RayDetector:
@@ -222,7 +225,8 @@ class RayDetector:
         self.pencil = pencil
         self.settings = settings
         self._bands = _bands(pencil.area, pencil.half_width, pencil.cable_share, settings.background_rays)
-        self._blocks: dict[tuple[int, int], _Bands] = {}
+        self._blocks: OrderedDict[tuple[int, int], _Bands] = OrderedDict()
+        self._block_bytes = 0
         self._reach = int(pencil.half_width.max()) + settings.background_rays + 1
 
     def find(self, window: PencilWindow, predicted_uv: tuple[float, float] | None,
@@ -271,12 +275,16 @@ class RayDetector:
     def _block_bands(self, first: int, last: int) -> _Bands:
         key = (first, last)
         bands = self._blocks.get(key)
-        if bands is None:
-            if len(self._blocks) >= BLOCKS_KEPT:
-                self._blocks.clear()
-            pencil = self.pencil
-            bands = self._blocks[key] = _bands(pencil.area[first:last], pencil.half_width[first:last],
-                                               pencil.cable_share[first:last], self.settings.background_rays)
+        if bands is not None:
+            self._blocks.move_to_end(key)
+            return bands
+        pencil = self.pencil
+        bands = self._blocks[key] = _bands(pencil.area[first:last], pencil.half_width[first:last],
+                                           pencil.cable_share[first:last], self.settings.background_rays)
+        self._block_bytes += _nbytes(bands)
+        while self._block_bytes > BLOCK_BYTES_KEPT and len(self._blocks) > 1:
+            _, gone = self._blocks.popitem(last=False)
+            self._block_bytes -= _nbytes(gone)
         return bands
 
     def events_near(self, window: PencilWindow, uv: tuple[float, float]) -> float:
@@ -288,6 +296,10 @@ class RayDetector:
         lo, hi = max(ray - 1, 0), min(ray + 2, pencil.rays)
         rows = window.grid()[lo:hi]
         return float(rows[_gate(pencil, rows.shape, uv, self.settings.gate_px, lo)].sum())
+
+
+def _nbytes(bands: _Bands) -> int:
+    return sum(int(getattr(bands, name).nbytes) for name in bands.__dataclass_fields__)
 
 
 def _stands_out(running: FloatArray, ray: int, score: float, k: int) -> float:
