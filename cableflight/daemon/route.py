@@ -53,8 +53,8 @@ class Route:
         """The mission's flying points in the autopilot's local frame, up to a landing item (read-only).
 
         Worked out once for each home the autopilot gives: the control advances the route every step, and
-        a survey of hundreds of waypoints took milliseconds of geodesy a step (60 targets/s, not 95, on a
-        460-waypoint patrol, tools/bench/soak.py)."""
+        a survey of hundreds of waypoints took milliseconds of geodesy a step (51-57 frames/s, not 82-97, on
+        a 460-waypoint patrol, tools/bench/soak.py)."""
         if self.mission is None:
             return None
         offset = self.offset()

@@ -23,9 +23,9 @@ __all__ = ["CameraPose", "GroundTexture", "SceneRenderer", "noise_field"]
 FloatArray = npt.NDArray[np.float64]
 
 _NEAR_M = 0.03  # near clip: parts of the cable closer to the lens than this are out of focus and off-frame
-_LOG_EPS = 1e-3
+_LOG_EPS = 1e-3  # dark level added before the log, as a photoreceptor's dark current does
 # The vehicle casting its shadow: a sphere about the camera of a 450-650 mm quad's half span.
-VEHICLE_RADIUS_M = 0.3  # dark level added before the log, as a photoreceptor's dark current does
+VEHICLE_RADIUS_M = 0.3
 
 
 def noise_field(rng: np.random.Generator, size_px: int, beta: float) -> FloatArray:

@@ -15,8 +15,10 @@ from cableflight.events.types import EventArray, Recording, make_events, validat
 
 __all__ = ["iter_npz", "npz_resolution", "read_npz", "write_npz"]
 
-# How numpy and zipfile report a damaged archive: besides BadZipFile and a cut stream, an unknown method
-# or flag (NotImplementedError), an "encrypted" entry (RuntimeError), bad deflate data (zlib.error).
+# Every way numpy and zipfile report a damaged archive, all named as the file's fault: besides BadZipFile
+# and a cut stream, zipfile raises NotImplementedError for a compression method or flag bit it does not
+# support (a flipped byte makes one), RuntimeError for an entry marked encrypted, and zlib.error for bad
+# deflate data.
 DAMAGED = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, NotImplementedError, RuntimeError)
 _COLUMNS = {"t": np.int64, "x": np.uint16, "y": np.uint16, "p": np.uint8}
 _FORMAT_VERSION = 1
