@@ -88,20 +88,24 @@ class Pencil:
     def reach(self, width_m: float) -> npt.NDArray[np.int64]:
         """Per cell, in ray bins each side of the ray: how far the image of something width_m across at the
         cable's depth there reaches (half a bin of blur added, one bin at least)."""
-        width_px = self.camera.fx * width_m / self.depth
-        s = self.s_lo + (np.arange(self.cells) + 0.5) * self.cell_px
-        per_bin = np.array([[self.px_per_ray(float(x)) for x in s]])
+        width_px, per_bin = self._image_width(width_m)
         half: npt.NDArray[np.int64] = np.maximum(np.ceil(0.5 * width_px / per_bin + 0.5), 1).astype(np.int64)
         return half
 
     def _share(self, width_m: float, half: npt.NDArray[np.int64]) -> FloatArray:
         """Per cell, the share of a band of `half` bins each side of the ray that something width_m across
         at the cable's depth covers (at most 1; 0 where no cable can be seen)."""
-        width_px = self.camera.fx * width_m / self.depth
-        s = self.s_lo + (np.arange(self.cells) + 0.5) * self.cell_px
-        per_bin = np.array([[self.px_per_ray(float(x)) for x in s]])
+        width_px, per_bin = self._image_width(width_m)
         share: FloatArray = np.minimum(width_px / ((2 * half + 1) * per_bin), 1.0)
         return share
+
+    def _image_width(self, width_m: float) -> tuple[FloatArray, FloatArray]:
+        """Per cell, the image width (px) of something width_m across at the cable's depth, and (1, cells)
+        the pixels one ray bin spans there."""
+        width_px: FloatArray = self.camera.fx * width_m / self.depth
+        s = self.s_lo + (np.arange(self.cells) + 0.5) * self.cell_px
+        per_bin = np.array([[self.px_per_ray(float(x)) for x in s]])
+        return width_px, per_bin
 
     def _cable_depth(self, A: FloatArray) -> FloatArray:
         """Per cell, the depth (m along the optical axis) of the cable point seen there, inf where none is.
