@@ -8,7 +8,6 @@ with tracemalloc).
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from cableflight.errors import InputFileError
 from cableflight.events.formats import detect_format, read_events
 from cableflight.events.types import EVENT_DTYPE, EventArray
 
@@ -107,10 +105,7 @@ def _aedat4_chunks(path: Path) -> Iterator[EventArray]:
 
     with path.open("rb") as fh:
         compression, info, data_table = aedat4._header(fh, path)
-        try:
-            yield from aedat4.iter_packets(fh, path, compression, aedat4._event_streams(info), data_table)
-        except struct.error:  # an offset inside a FlatBuffer points outside it
-            raise InputFileError(f"{path}: corrupt FlatBuffer (damaged or truncated file)") from None
+        yield from aedat4.iter_packets(fh, path, compression, aedat4._event_streams(info), data_table)
 
 
 def _streamers() -> dict[str, Any]:

@@ -65,7 +65,15 @@ def _header(fh: IO[bytes], path: Path) -> tuple[int, str, int]:
     header = fh.read(declared)
     if len(header) < declared:
         raise InputFileError(f"{path}: truncated header ({len(header)} of {declared} bytes)")
-    table = _root(header, b"IOHE", f"{path}: header")
+    try:
+        return _header_fields(header, f"{path}: header")
+    except struct.error:  # an offset inside the header's FlatBuffer points outside it
+        raise InputFileError(f"{path}: header: corrupt FlatBuffer (damaged or truncated file)") from None
+
+
+def _header_fields(header: bytes, where: str) -> tuple[int, str, int]:
+    """The IOHeader FlatBuffer's compression, info XML and data table position."""
+    table = _root(header, b"IOHE", where)
     compression_at, table_at, info_at = (_field(header, table, i) for i in range(3))
     compression = struct.unpack_from("<i", header, compression_at)[0] if compression_at else NONE
     # Where DV's data table starts (it is not a packet); -1 when the file has none.
@@ -153,13 +161,6 @@ def _packet_events(buf: bytes, where: str) -> EventArray:
 
 def read_aedat4(path: Path) -> Recording:
     """Every event of the file's event streams (the first stream's size is the sensor's), time-ordered."""
-    try:
-        return _read(path)
-    except struct.error:  # an offset inside a FlatBuffer points outside it
-        raise InputFileError(f"{path}: corrupt FlatBuffer (damaged or truncated file)") from None
-
-
-def _read(path: Path) -> Recording:
     with path.open("rb") as fh:
         compression, info, data_table = _header(fh, path)
         streams = _event_streams(info)
@@ -188,7 +189,12 @@ def iter_packets(fh: IO[bytes], path: Path, compression: int, streams: dict[int,
         payload = fh.read(size)
         if stream in streams or not streams:
             where = f"{path}: byte {offset}"
-            yield _packet_events(_decompress(payload, compression, where), where)
+            unpacked = _decompress(payload, compression, where)
+            try:
+                events = _packet_events(unpacked, where)
+            except struct.error:  # an offset inside the packet's FlatBuffer points outside it
+                raise InputFileError(f"{where}: corrupt FlatBuffer (damaged or truncated file)") from None
+            yield events
 
 
 # ---- writing ---------------------------------------------------------------------------------------
