@@ -25,7 +25,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from cableflight.logs import get_logger
 from cableflight.mavlink.transport import Endpoint, Transport, open_transport, parse_endpoint
 
-__all__ = ["AUTOPILOT_TIMEOUT_S", "LinkState", "MavLink", "Waiter"]
+__all__ = ["AUTOPILOT_TIMEOUT_S", "LinkState", "MavLink", "Waiter", "signing_timestamp"]
 
 log = get_logger("cableflight.mavlink")
 Message = Any
@@ -61,6 +61,12 @@ class Waiter:
             return None
 
 
+def signing_timestamp() -> int:
+    """Now in MAVLink 2 signing's clock: units of 10 us since 2015-01-01 UTC (a signed stream's timestamps
+    must not go back, and a peer refuses ones a minute behind its own)."""
+    return int((time.time() - 1420070400) * 1e5)
+
+
 class MavLink:
     """One link to one autopilot (system `target_system`, component 1)."""
 
@@ -89,7 +95,7 @@ class MavLink:
             codec.signing.secret_key = self.signing_key
             codec.signing.sign_outgoing = True
             codec.signing.link_id = 1
-            codec.signing.timestamp = int((time.time() - 1420070400) * 1e5)  # 10 us since 2015, as MAVLink signs
+            codec.signing.timestamp = signing_timestamp()
         return codec
 
     # ---- state ----------------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from cableflight.logs import get_logger
+from cableflight.mavlink.link import signing_timestamp
 from cableflight.sim.vehicle import SimulatedCopter
 
 __all__ = ["SitlServer"]
@@ -61,7 +62,7 @@ class _Client:
         signing.link_id = self.link_id
         signing.allow_unsigned_callback = _accept_unsigned if key is not None else None
         if key is not None and not signing.timestamp:
-            signing.timestamp = int((time.time() - 1420070400) * 1e5)  # 10 us since 2015, as MAVLink signs
+            signing.timestamp = signing_timestamp()
 
 
 class SitlServer:

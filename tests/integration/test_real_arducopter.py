@@ -8,7 +8,6 @@ import asyncio
 import contextlib
 import socket
 import subprocess
-import time
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from cableflight.cli import main
 from cableflight.daemon.preflight import AUDITED_PARAMS
 from cableflight.mavlink.ardupilot import CopterMode
 from cableflight.mavlink.autopilot import Autopilot
+from cableflight.mavlink.link import signing_timestamp
 from cableflight.mission.files import read_mission
 from cableflight.mission.preflight import PreflightSnapshot, check
 from cableflight.sim.dry_run import stop_process
@@ -163,8 +163,7 @@ def test_real_arducopter_with_a_signing_key_obeys_the_daemons_signed_frames_only
             while ap.telemetry.home is None or not ap.telemetry.ekf_position_ok:
                 await asyncio.sleep(0.2)
             before = await stranger_on(port + 2, CopterMode.ALT_HOLD)  # obeyed: the vehicle has no key
-            stamp = int((time.time() - 1420070400) * 1e5)  # now, in MAVLink's 10 us since 2015
-            ap.link.send(mav.MAVLink_setup_signing_message(1, 1, list(key), stamp))
+            ap.link.send(mav.MAVLink_setup_signing_message(1, 1, list(key), signing_timestamp()))
             await asyncio.sleep(0.5)
         after = await stranger_on(port + 2, CopterMode.LOITER)
         signed = Autopilot(f"tcp:127.0.0.1:{port + 2}", signing_key=key)

@@ -5,7 +5,6 @@ sets the key for every link."""
 from __future__ import annotations
 
 import asyncio
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from cableflight.cli import main
 from cableflight.mavlink.ardupilot import CopterMode
+from cableflight.mavlink.link import signing_timestamp
 
 from .conftest import Rig, rig
 
@@ -38,7 +38,7 @@ class OtherGcs:
         codec = mav.MAVLink(None, srcSystem=255, srcComponent=190)
         if key is not None:
             codec.signing.secret_key, codec.signing.sign_outgoing, codec.signing.link_id = key, True, 7
-            codec.signing.timestamp = int((time.time() - 1420070400) * 1e5)  # now, in MAVLink's 10 us since 2015
+            codec.signing.timestamp = signing_timestamp()
         reading = mav.MAVLink(None)
         reading.robust_parsing = True
         return cls(reader, writer, codec, reading)
