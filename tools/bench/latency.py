@@ -158,13 +158,18 @@ def standalone_step_ms(config: Config, steps: int = 300, period_s: float = 0.01)
     return np.array(times[50:])
 
 
-async def _measure(daemon: Daemon, window_s: float) -> tuple[float, float, float, float, float]:
-    """Wait for streaming, then measure over the window (or until the recording ends)."""
-    async with asyncio.timeout(90):
+async def until_streaming(daemon: Daemon, timeout_s: float) -> None:
+    """Until the daemon streams (ACTIVE); SystemExit naming the state and why if it stops short of it."""
+    async with asyncio.timeout(timeout_s):
         while daemon.state is not FlightState.ACTIVE:
             if daemon.state in (FlightState.FAILSAFE, FlightState.HOLD, FlightState.DONE):
                 raise SystemExit(f"the daemon went to {daemon.state.value} before streaming ({daemon.verdict.reason})")
             await asyncio.sleep(0.05)
+
+
+async def _measure(daemon: Daemon, window_s: float) -> tuple[float, float, float, float, float]:
+    """Wait for streaming, then measure over the window (or until the recording ends)."""
+    await until_streaming(daemon, 90.0)
     assert isinstance(daemon.source, ReplayFeed) and daemon.worker._process is not None
     replay, worker_pid = daemon.source.source, daemon.worker._process.pid
     t0, cpu0, wcpu0, ev0 = time.monotonic(), time.process_time(), _cpu_s(worker_pid), replay.delivered

@@ -34,7 +34,7 @@ import time  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from latency import _config, _recording, _vehicle  # noqa: E402
+from latency import _config, _recording, _vehicle, until_streaming  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 from record import append_section  # noqa: E402
 
@@ -96,11 +96,7 @@ def _filled(queue: asyncio.Queue[object]) -> float:
 
 
 async def _soak(daemon: Daemon, minutes: float, sample_s: float, logs: Path) -> list[Sample]:
-    async with asyncio.timeout(120):
-        while daemon.state is not FlightState.ACTIVE:
-            if daemon.state in (FlightState.FAILSAFE, FlightState.HOLD, FlightState.DONE):
-                raise SystemExit(f"the daemon went to {daemon.state.value} before streaming ({daemon.verdict.reason})")
-            await asyncio.sleep(0.05)
+    await until_streaming(daemon, 120.0)
     worker = daemon.worker._process
     assert worker is not None and worker.pid is not None
     started = time.monotonic()
