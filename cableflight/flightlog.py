@@ -4,10 +4,16 @@ Written so that a crash or `kill -9` loses at most the last `flush_interval_s` (
 are buffered in the process and handed to the kernel at least that often (what the kernel has survives
 the process); an fsync every `sync_interval_s` bounds the loss on power failure too. A reader skips a
 last line cut short by the kill and says how many lines it skipped.
+
+A disk that refuses writes (full, or gone) never stops the flight: the log's writers are the control loop
+and the cable feed, and the log is not what keeps the vehicle safe. The records it cannot take are counted
+and dropped (nothing piles up in memory), and once a second the log tries a new file, which opens with a
+`log_gap` record saying how many records were lost, over what span, and why.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -17,9 +23,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+from cableflight.logs import get_logger
 from cableflight.retention import free_name, prune_oldest
 
 __all__ = ["FlightLog", "LogContents", "read_flight_log"]
+
+log = get_logger("cableflight.flightlog")
+RETRY_S = 1.0  # a refused write: a new file tried this often
+
+
+@dataclass
+class _Gap:
+    """Records lost since the disk refused a write."""
+
+    since_s: float
+    error: str
+    lost: int = 0
+    tried_s: float = 0.0
 
 
 class FlightLog:
@@ -38,6 +58,9 @@ class FlightLog:
         self._file: IO[str] | None = None
         self._bytes = 0
         self._last_flush = self._last_sync = clock()
+        self._gap: _Gap | None = None
+        self._unflushed = 0  # records in the file's buffer, lost with it if the disk refuses the flush
+        self.lost = 0  # records dropped because the disk refused them, over the log's life
         directory.mkdir(parents=True, exist_ok=True)
         self._open_next()
 
@@ -65,30 +88,92 @@ class FlightLog:
 
     def write(self, kind: str, **fields: Any) -> None:
         """One record; `t_s` (the log's clock) and `kind` are added. NaN and inf are written as null."""
+        now = self._clock()
+        if self._gap is not None and not self._recovered(now):
+            self._gap.lost += 1
+            self.lost += 1
+            return
         if self._file is None:
             raise ValueError(f"flight log {self.path} is closed")
-        record = {"t_s": round(self._clock(), 6), "kind": kind, **{k: _finite(v) for k, v in fields.items()}}
+        record = {"t_s": round(now, 6), "kind": kind, **{k: _finite(v) for k, v in fields.items()}}
         line = json.dumps(record, default=_jsonable, allow_nan=False) + "\n"
-        self._file.write(line)
+        self._unflushed += 1
+        try:
+            self._file.write(line)
+        except OSError as exc:
+            self._refused(exc, now)
+            return
         self._bytes += len(line)
-        now = self._clock()
         if now - self._last_flush >= self.flush_interval_s:
             self.flush(sync=now - self._last_sync >= self.sync_interval_s)
-        if self._bytes >= self.max_bytes:
+        if self._bytes >= self.max_bytes and self._gap is None:
             self._open_next()
 
     def flush(self, sync: bool = False) -> None:
         """Hand buffered records to the kernel (survives kill -9); with sync, to the disk (survives power loss)."""
-        if self._file is None:
+        if self._file is None or self._gap is not None:
             return
-        self._file.flush()
+        try:
+            self._file.flush()
+            if sync:
+                os.fsync(self._file.fileno())
+        except OSError as exc:
+            self._refused(exc, self._clock())
+            return
+        self._unflushed = 0
         self._last_flush = self._clock()
         if sync:
-            os.fsync(self._file.fileno())
             self._last_sync = self._last_flush
 
+    @property
+    def failing(self) -> bool:
+        """The disk refuses the log's writes (records are being dropped)."""
+        return self._gap is not None
+
+    def _refused(self, exc: OSError, now: float) -> None:
+        """The disk refused: what the file's buffer held is lost with it (its tail line may be cut, which
+        the reader skips); from here records are counted, not kept."""
+        if self._gap is None:
+            self._gap = _Gap(since_s=now, error=exc.strerror or type(exc).__name__, tried_s=now)
+            log.warning("flight_log_refused", file=str(self.path), error=self._gap.error)
+        self._gap.lost += self._unflushed
+        self.lost += self._unflushed
+        self._unflushed = 0
+        self._abandon()
+
+    def _abandon(self) -> None:
+        if self._file is not None:
+            with contextlib.suppress(OSError):
+                self._file.close()  # the buffer's flush fails again; the descriptor is closed regardless
+            self._file = None
+
+    def _recovered(self, now: float) -> bool:
+        """Once a second while refused: a new file that takes the gap's record, else still refused."""
+        gap = self._gap
+        assert gap is not None
+        if now - gap.tried_s < RETRY_S:
+            return False
+        gap.tried_s = now
+        try:
+            self._open_next()
+            assert self._file is not None
+            self._file.write(json.dumps({"t_s": round(now, 6), "kind": "log_gap", "lost": gap.lost,
+                                         "since_s": round(gap.since_s, 6), "error": gap.error}) + "\n")
+            self._file.flush()
+            self._unflushed = 0
+        except OSError:
+            path = self.path
+            self._abandon()
+            with contextlib.suppress(OSError):
+                path.unlink()  # an empty try, not a log
+            return False
+        log.warning("flight_log_resumed", file=str(self.path), lost=gap.lost, after_s=round(now - gap.since_s, 3))
+        self._gap = None
+        self._last_flush = now
+        return True
+
     def fileno(self) -> int:
-        """The current file's descriptor (for an fsync in a thread)."""
+        """The current file's descriptor (for an fsync in a thread); ValueError while none is open."""
         if self._file is None:
             raise ValueError(f"flight log {self.path} is closed")
         return self._file.fileno()
@@ -97,8 +182,7 @@ class FlightLog:
         if self._file is None:
             return
         self.flush(sync=True)
-        self._file.close()
-        self._file = None
+        self._abandon()
 
     def close(self) -> None:
         if self._file is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -90,3 +91,32 @@ def test_a_log_knows_its_own_files_among_other_flights(tmp_path: Path) -> None:
     assert len(log.files) > 2 and earlier.path not in log.files and log.files == sorted(log.files)
     assert {r["kind"] for r in read_flight_log(log.files).records} == {"telemetry"}
     assert len(read_flight_log(tmp_path).files) == len(log.files) + 1
+
+
+def test_a_disk_that_refuses_writes_drops_and_counts_then_resumes_in_a_new_file(tmp_path: Path) -> None:
+    """The file's descriptor is pointed at /dev/full, where the kernel answers every write with ENOSPC
+    as a full disk does: the writers never see an error, nothing piles up, and a second later a new
+    file opens with the gap's record."""
+    now = [0.0]
+    log = FlightLog(tmp_path, flush_interval_s=0.1, clock=lambda: now[0])
+    log.write("before", n=0)
+    log.flush()
+    fd = log.fileno()
+    full = os.open("/dev/full", os.O_WRONLY)
+    os.dup2(full, fd)
+    os.close(full)
+    for i in range(50):  # 50 records in 0.5 s: refused at the first flush
+        now[0] += 0.01
+        log.write("during", n=i, pad="x" * 2000)
+    assert log.failing and log.lost >= 40
+    refused = log.lost
+    now[0] += 1.0  # past the retry: a new file (on this disk, with space again)
+    log.write("after", n=1)
+    assert not log.failing and log.lost == refused
+    log.close()
+    contents = read_flight_log(tmp_path)
+    kinds = [r["kind"] for r in contents.records]
+    assert kinds[0] == "before" and kinds[-2:] == ["log_gap", "after"]
+    gap = contents.records[-2]
+    assert gap["lost"] == refused and gap["error"] == "No space left on device" and gap["since_s"] <= 0.5
+    assert kinds.count("during") + refused == 50  # each record either written or counted lost
