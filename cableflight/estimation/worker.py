@@ -1,7 +1,10 @@
 """The estimator in its own process: events in through the shared-memory ring, estimates out.
 
 The daemon's event loop must never wait on the estimator, and the estimator must never wait on the GIL
-the control loop holds: so it runs in a separate process (spawned, not forked: the parent has threads).
+the control loop holds: so it runs in a separate process, forked from a fork server (not from the daemon,
+which has threads) that has imported the estimator already: a fresh interpreter spends 2-4 s importing
+numpy, scipy and the estimator on a busy core, which a restarted worker would leave the flight without
+swing feedback for, and past `hold_after_s` in HOLD.
 Events cross by `EventRing` (no pickling of event data); attitude samples (tens per second) by a small
 bounded queue; estimates (one per update, with the newest event time behind each) by a pipe the worker
 writes itself and the daemon's event loop watches, so an estimate wakes the loop once (a queue's feeder
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import pickle
 import queue
 import select
@@ -74,7 +78,7 @@ class _Channels:
     counters: Any
 
 
-def _run(config: Config, channels: _Channels, max_backlog_us: int | None) -> None:
+def _run(config: Config, channels: _Channels, max_backlog_us: int | None, daemon_pid: int) -> None:
     """The worker process's body."""
     ring = EventRing.attach(channels.ring)
     estimator = CableEstimator(config)
@@ -84,7 +88,7 @@ def _run(config: Config, channels: _Channels, max_backlog_us: int | None) -> Non
     track = AttitudeTrack.level()
     pending: EventArray = np.empty(0, dtype=EVENT_DTYPE)
     next_update: int | None = None
-    alive = parent_alive()
+    alive = parent_alive(daemon_pid)
     try:
         while alive() and not channels.stop.is_set():
             channels.counters[_HEARTBEAT_NS] = time.monotonic_ns()
@@ -156,7 +160,8 @@ class EstimatorWorker:
                  max_backlog_us: int | None = MAX_BACKLOG_US) -> None:
         """max_backlog_us None: never skip ahead (every update of a file fed faster than real time)."""
         self.config, self.max_backlog_us = config, max_backlog_us
-        self._ctx = mp.get_context("spawn")
+        self._ctx = mp.get_context("forkserver")
+        self._ctx.set_forkserver_preload([__name__])
         self.ring = EventRing.create(ring_capacity)
         self._process: Any = None
         self._channels: _Channels | None = None
@@ -173,8 +178,8 @@ class EstimatorWorker:
         self._results, results_writer = self._ctx.Pipe(duplex=False)
         self._channels = _Channels(self.ring.handle, self._ctx.Queue(ATTITUDE_QUEUE), results_writer,
                                    self._ctx.Event(), counters)
-        self._process = self._ctx.Process(target=_run, args=(self.config, self._channels, self.max_backlog_us),
-                                          name="cable-estimator", daemon=True)
+        self._process = self._ctx.Process(target=_run, name="cable-estimator", daemon=True,
+                                          args=(self.config, self._channels, self.max_backlog_us, os.getpid()))
         self._process.start()
         results_writer.close()  # the worker holds it now: when the worker dies, reading ends in EOF
         self.restarts += 1

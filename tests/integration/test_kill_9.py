@@ -24,10 +24,10 @@ import pytest
 from cableflight.flightlog import read_flight_log
 from cableflight.mavlink.ardupilot import CopterMode
 from cableflight.mission.files import write_plan
-from cableflight.sim.dry_run import dry_run_config, leg_mission
+from cableflight.sim.dry_run import dry_run_config, leg_mission, simulated_copter
 from cableflight.sim.recording import config_toml
 from cableflight.sim.sitl_server import SitlServer
-from tests.daemon.conftest import log_received, simulated_copter
+from tests.daemon.conftest import log_received
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -86,6 +86,18 @@ def _children(pid: int) -> list[int]:
     return []
 
 
+def _descendants(pid: int) -> list[int]:
+    """Children and theirs: the estimator is the fork server's child, not the daemon's."""
+    found = _children(pid)
+    return found + [d for child in found for d in _descendants(child)]
+
+
+def _running(pid: int, name: str) -> bool:
+    with contextlib.suppress(FileNotFoundError):
+        return name in Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+    return False
+
+
 @contextlib.contextmanager
 def _daemon(config: Path, plan: Path, port: int, *extra: str) -> Iterator[subprocess.Popen[bytes]]:
     proc = subprocess.Popen([sys.executable, "-m", "cableflight", "--log-level", "warning", "fly", "--config",
@@ -118,8 +130,9 @@ def test_kill_9_mid_flight_loses_at_most_a_second_and_the_restart_does_not_strea
             _wait(lambda: "active" in _transitions(logs), 60, "the first daemon flying")
             time.sleep(3.0)
             assert vehicle.targets_after(time.monotonic() - 1.0) > 20  # streaming, mid-leg
-            helpers = _children(first.pid)
-            assert len(helpers) >= 2  # the estimator and the camera
+            helpers = _descendants(first.pid)
+            assert any(_running(p, "forkserver") for p in helpers)  # the estimator's fork server ...
+            assert len(helpers) >= 3  # ... the estimator it forked, and the camera
             killed_at = time.monotonic()
             os.kill(first.pid, signal.SIGKILL)
             first.wait(5)
