@@ -51,18 +51,22 @@ class ControlLoop:
         x = np.concatenate([vehicle, cable_state])
         result = self.nmpc.solve(x, hover_state(target_m, yaw_rad), tension_N, elapsed)
         late = result.solve_time_s > self.deadline_s
-        if result.ok and not late and bool(np.all(np.isfinite(result.u))):
+        finite = bool(np.all(np.isfinite(result.u)))
+        if result.ok and not late and finite:
             self.failures_in_row = 0
             self._last, self._last_t = result, now_s
             return ControlOutput(result.u, "nmpc", cable_state, result.solve_time_s, 0, result.status, result.states)
         self.failures_in_row += 1
-        if not (result.ok and bool(np.all(np.isfinite(result.u)))):
+        if not (result.ok and finite):
             self.nmpc.reset()  # a failed solve's iterate would only mislead the next one; a late one is fine
         self._last, self._last_t = None, now_s
         hover = float(hover_input(self.nmpc.ocp.spec.params, tension_N)[3])
         safe_x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
         u = hold_position(safe_x, target_m, yaw_rad, self.fallback, hover)
-        status = f"late ({1000 * result.solve_time_s:.1f} ms)" if result.ok and late else result.status
+        if result.ok and not finite:
+            status = "non-finite answer"
+        else:
+            status = f"late ({1000 * result.solve_time_s:.1f} ms)" if result.ok and late else result.status
         return ControlOutput(u, "fallback", cable_state, result.solve_time_s, self.failures_in_row, status)
 
     def warm_up(self, vehicle: FloatArray, target_m: FloatArray, yaw_rad: float, tension_N: float,

@@ -36,8 +36,10 @@ from cableflight.mission.plan import (
 )
 from cableflight.mission.states import FlightState
 from cableflight.report import write_report
+from cableflight.sim.plant import Plant, PlantState, plant_params_from_config
 from cableflight.sim.recording import config_toml
 from cableflight.sim.scenes import make_scene
+from cableflight.sim.vehicle import SimulatedCopter
 
 __all__ = ["DryRun", "dry_run_config", "square_mission", "stop_process"]
 
@@ -99,6 +101,14 @@ def dry_run_config() -> Config:
     daemon = Config().daemon.model_copy(update={"nmpc_deadline_ms": 40.0, "source": "sim"})
     return Config(camera=scene.camera, mount=scene.mount, cable=scene.cable, estimator=estimator, nmpc=nmpc,
                   daemon=daemon)
+
+
+def simulated_copter(config: Config, home: tuple[float, float, float], seed: int) -> SimulatedCopter:
+    """The simulated ArduCopter carrying config's cable, in a 1 m/s breeze with 0.7 m/s gusts, on the ground
+    (in this process: tests and benchmarks that reach into its faults)."""
+    params = plant_params_from_config(config, (1.0, 0.0, 0.0), 0.7, hover_learns_load=True)
+    return SimulatedCopter(Plant(params, PlantState.at_rest([0.0, 0.0, 0.0]), seed=seed), home, seed=seed,
+                           position_ready_after_s=0.5)
 
 
 def free_port() -> int:

@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from cableflight.logs import get_logger
@@ -174,6 +175,8 @@ class SitlServer:
             frame = bytearray(msg.pack(client.link))
             if faults.corrupt_probability and rng.random() < faults.corrupt_probability:
                 frame[int(rng.integers(1, len(frame)))] ^= 0xFF
+            if self.vehicle.now_s < faults.line_noise_until_s:
+                frame = _garbled(frame, rng)
             if faults.delay_s > 0:
                 asyncio.get_running_loop().call_later(faults.delay_s, self._write, client, bytes(frame))
             else:
@@ -188,3 +191,17 @@ class SitlServer:
             client.writer.close()
             return
         client.writer.write(frame)
+
+
+def _garbled(frame: bytearray, rng: np.random.Generator) -> bytearray:
+    """What a noisy line makes of a frame: cut short, a bad CRC, or run into random bytes (a quarter each;
+    a quarter pass intact)."""
+    kind = int(rng.integers(4))
+    if kind == 0:
+        return frame[: int(rng.integers(1, len(frame)))]
+    if kind == 1:
+        frame[-1] ^= 0x5A  # the CRC's high byte (unsigned frames end in it)
+        return frame
+    if kind == 2:
+        return bytearray(rng.integers(0, 256, int(rng.integers(4, 64)), dtype=np.uint8).tobytes()) + frame
+    return frame

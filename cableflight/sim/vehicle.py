@@ -89,6 +89,7 @@ class VehicleFaults:
     rejected_modes: frozenset[CopterMode] = frozenset()
     position_lost: bool = False  # the EKF loses its position estimate
     battery_drain_factor: float = 1.0
+    line_noise_until_s: float = -math.inf  # until then (vehicle clock) its frames go out garbled, with noise
 
 
 @dataclass

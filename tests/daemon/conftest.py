@@ -20,8 +20,7 @@ from cableflight.daemon import Daemon
 from cableflight.flightlog import read_flight_log
 from cableflight.mission.plan import Mission
 from cableflight.mission.states import FlightState
-from cableflight.sim.dry_run import dry_run_config, leg_mission
-from cableflight.sim.plant import Plant, PlantState, plant_params_from_config
+from cableflight.sim.dry_run import dry_run_config, leg_mission, simulated_copter
 from cableflight.sim.sitl_server import SitlServer
 from cableflight.sim.vehicle import SimulatedCopter
 
@@ -88,13 +87,6 @@ def records(tmp: Path, kind: str) -> list[dict[str, Any]]:
 def flight_config(**failsafe: Any) -> Config:
     config = dry_run_config()
     return config.model_copy(update={"failsafe": config.failsafe.model_copy(update=failsafe)}) if failsafe else config
-
-
-def simulated_copter(config: Config, home: tuple[float, float, float], seed: int) -> SimulatedCopter:
-    """The simulated ArduCopter carrying config's cable, in a 1 m/s breeze with 0.7 m/s gusts, on the ground."""
-    params = plant_params_from_config(config, (1.0, 0.0, 0.0), 0.7, hover_learns_load=True)
-    return SimulatedCopter(Plant(params, PlantState.at_rest([0.0, 0.0, 0.0]), seed=seed), home, seed=seed,
-                           position_ready_after_s=0.5)
 
 
 @contextlib.asynccontextmanager
