@@ -214,6 +214,23 @@ def test_corrupted_bytes_are_counted_and_survived() -> None:
     run(body, faults=VehicleFaults(corrupt_probability=0.1))
 
 
+def test_a_noisy_line_is_counted_and_the_link_carries_on() -> None:
+    """200 ms of the vehicle's frames cut short, with bad CRCs and run into random bytes: counted as bad
+    data, none taken as a message, and the next command goes through."""
+
+    async def body(r: Rig) -> None:
+        await r.sim_sleep(1.0)
+        stats = r.autopilot.link.stats
+        bad, received = stats["bad"], stats["received"]
+        r.vehicle.faults.line_noise_until_s = r.vehicle.now_s + 0.2
+        await r.sim_sleep(0.5)
+        assert stats["bad"] > bad + 5 and stats["received"] > received  # noise counted, good frames taken
+        await r.autopilot.commander.set_mode("GUIDED")
+        assert r.vehicle.mode.name == "GUIDED"
+
+    run(body)
+
+
 def test_liveness_is_any_message_not_only_heartbeats() -> None:
     async def body(r: Rig) -> None:
         link = r.autopilot.link
