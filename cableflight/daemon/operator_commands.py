@@ -43,4 +43,5 @@ class OperatorCommands:
         return {"state": self.flight.state.value, "tier": verdict.tier.name, "reason": verdict.reason,
                 "preflight": self.preflight.reason, "vehicle_mode": vehicle.mode if vehicle else None,
                 "armed": tm.armed, "position_m": [round(float(v), 2) for v in tm.position_m],
-                "waypoint": self.route.waypoint, "events": self.intake.events, "sent": self.flight.ap.sender.sent}
+                "waypoint": self.route.waypoint, "events": self.intake.events, "sent": self.flight.ap.sender.sent,
+                "log_lost": self.flight.log.lost}

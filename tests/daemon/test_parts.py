@@ -255,3 +255,4 @@ async def _operator_start(flight: Flight, cable: CableFeed, applied: list[Event]
     assert applied == [OperatorStart()]
     status = await operator("status")
     assert status["ok"] and status["state"] == "ready" and status["preflight"].startswith("GUID_TIMEOUT")
+    assert status["log_lost"] == 0  # records the flight log's disk refused
