@@ -24,6 +24,9 @@ __all__ = ["AUDITED_PARAMS", "Preflight"]
 log = get_logger("cableflight.daemon")
 PREFLIGHT_PERIOD_S = 0.5
 AUDITED_PARAMS = (*REQUIRED_PARAMS, "FENCE_ALT_MAX", "FENCE_RADIUS")
+# The ground station ArduCopter's GCS failsafe watches: SYSID_MYGCS up to 4.6, MAV_GCS_SYSID from 4.7. The
+# one the firmware lacks goes unanswered: asked once, not retried.
+GCS_SYSID_PARAMS = ("SYSID_MYGCS", "MAV_GCS_SYSID")
 
 
 class Preflight:
@@ -34,11 +37,13 @@ class Preflight:
         self.reason = "not run"
         self.passed = False
         self.params: dict[str, float] = {}
+        self._gcs_sysid_absent = False
 
     def reset(self) -> None:
         """A new preflight: the parameters are read again (someone may have changed them since)."""
         self.passed, self.reason = False, "pending"
         self.params.clear()
+        self._gcs_sysid_absent = False
 
     async def run(self) -> None:
         while True:
@@ -50,11 +55,23 @@ class Preflight:
                 for name in AUDITED_PARAMS:
                     if name not in self.params:
                         self.params[name] = await ap.commander.get_param(name)
+                await self._gcs_sysid()
             except CommandError as exc:
                 self._result(False, f"parameters: {exc}", [])
                 continue
             report = check(self.snapshot())
             self._result(report.passed, report.reason, report.warnings)
+
+    async def _gcs_sysid(self) -> None:
+        if any(name in self.params for name in GCS_SYSID_PARAMS) or self._gcs_sysid_absent:
+            return
+        for name in GCS_SYSID_PARAMS:
+            try:
+                self.params[name] = await self.flight.ap.commander.get_param(name, tries=1)
+                return
+            except CommandError:
+                continue
+        self._gcs_sysid_absent = True  # neither: a firmware without a GCS failsafe to audit
 
     def snapshot(self) -> PreflightSnapshot:
         ap, d = self.flight.ap, self.flight.config.daemon
@@ -70,7 +87,7 @@ class Preflight:
             references_in_fence=in_fence, max_tilt_rad=self.flight.config.nmpc.max_tilt_rad,
             vehicle_type=None if heartbeat is None else int(heartbeat.type),
             max_guid_timeout_s=d.max_guid_timeout_s, estimator_ready_s=d.estimator_ready_s,
-            return_below_pct=self.limits.return_below_pct)
+            return_below_pct=self.limits.return_below_pct, own_system_id=ap.link.source_system)
 
     def _result(self, passed: bool, reason: str, warnings: list[str]) -> None:
         if passed != self.passed or reason != self.reason:

@@ -95,15 +95,17 @@ class Commander:
         interval_us = 1e6 / rate_hz if rate_hz > 0 else -1
         await self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_us)
 
-    async def get_param(self, name: str) -> float:
-        for _ in range(self.retries):
+    async def get_param(self, name: str, tries: int | None = None) -> float:
+        """The parameter's value; CommandError after `tries` (default: the retries) requests unanswered."""
+        tries = tries or self.retries
+        for _ in range(tries):
             waiter = self.link.expect(lambda m: m.get_type() == "PARAM_VALUE" and _param_id(m) == name)
             self.link.send(mav.MAVLink_param_request_read_message(self.link.target_system, self.link.target_component,
                                                                   name.encode(), -1))
             answer = await waiter.wait(self.timeout_s)
             if answer is not None:
                 return float(answer.param_value)
-        raise CommandError(f"parameter {name}: no PARAM_VALUE after {self.retries} tries (not on this vehicle?)")
+        raise CommandError(f"parameter {name}: no PARAM_VALUE after {tries} tries (not on this vehicle?)")
 
     async def set_param(self, name: str, value: float, param_type: int = mav.MAV_PARAM_TYPE_REAL32) -> None:
         """Set and confirm by the echoed PARAM_VALUE (an integer parameter rounds: compared within 1e-3)."""

@@ -4,7 +4,8 @@ Audited: the autopilot's parameters that decide what happens when the daemon sto
 levels the vehicle; a throttle failsafe and a fence should be on) and those its commands depend on
 (GUID_OPTIONS bit 3 would read the climb rate as thrust; WPNAV_SPEED_UP/DN scale the climb rate and at 0
 leave none; an ANGLE_MAX under the NMPC's tilt box clips the attitudes it plans with; a vehicle that is
-not a multirotor flies none of the NMPC's model), the camera streaming, the estimator running for a while (on the ground
+not a multirotor flies none of the NMPC's model; a GCS failsafe that watches the daemon's own system id
+would never fire), the camera streaming, the estimator running for a while (on the ground
 the load lies there: the launch waits for a valid estimate in the air), the vehicle's position
 estimate and battery, and the mission inside the fence. Only problems block; warnings are logged.
 """
@@ -24,7 +25,7 @@ __all__ = ["PreflightReport", "PreflightSnapshot", "check"]
 
 FloatArray = npt.NDArray[np.float64]
 REQUIRED_PARAMS = ("GUID_TIMEOUT", "GUID_OPTIONS", "FS_THR_ENABLE", "FENCE_ENABLE", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
-                   "ANGLE_MAX")
+                   "ANGLE_MAX", "FS_GCS_ENABLE")
 # MAV_TYPEs ArduCopter reports for multirotor frames (a traditional helicopter is MAV_TYPE_HELICOPTER, 4).
 MULTIROTOR_TYPES = frozenset({mav.MAV_TYPE_QUADROTOR, mav.MAV_TYPE_COAXIAL, mav.MAV_TYPE_HEXAROTOR,
                               mav.MAV_TYPE_OCTOROTOR, mav.MAV_TYPE_TRICOPTER, mav.MAV_TYPE_DODECAROTOR,
@@ -45,6 +46,7 @@ class PreflightSnapshot:
     return_below_pct: int = 25
     max_tilt_rad: float = 0.35  # the NMPC's roll and pitch box ([nmpc] max_tilt_rad)
     vehicle_type: int | None = None  # MAV_TYPE of the autopilot's heartbeat (None: none seen yet)
+    own_system_id: int = 1  # the system id the daemon's frames carry (the vehicle's own)
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,10 +105,27 @@ def _params(s: PreflightSnapshot, report: PreflightReport) -> None:
         report.problems.append(f"ANGLE_MAX is {angle_max_deg:g} deg, under the NMPC's tilt box of {tilt_deg:.1f} deg "
                                f"([nmpc] max_tilt_rad): ArduCopter would clip the attitudes it plans with; set "
                                f"ANGLE_MAX >= {math.ceil(tilt_deg * 100):d} or lower max_tilt_rad")
+    _gcs_failsafe(s, report)
     if p["FS_THR_ENABLE"] == 0:
         report.warnings.append("FS_THR_ENABLE is 0: no radio failsafe")
     if p["FENCE_ENABLE"] == 0:
         report.warnings.append("FENCE_ENABLE is 0: the autopilot keeps no fence of its own")
+
+
+def _gcs_failsafe(s: PreflightSnapshot, report: PreflightReport) -> None:
+    """ArduCopter's GCS failsafe (FS_GCS_ENABLE) watches the heartbeats of one system id only, and only once
+    it has heard one. When the ground station goes quiet it leaves GUIDED, and the daemon stops at the mode
+    change; if that id were the daemon's own, the daemon's heartbeats would hold the failsafe off for good."""
+    p = s.params
+    name = next((n for n in ("MAV_GCS_SYSID", "SYSID_MYGCS") if n in p), None)
+    if "FS_GCS_ENABLE" not in p or name is None:
+        return
+    if p["FS_GCS_ENABLE"] == 0:
+        report.warnings.append("FS_GCS_ENABLE is 0: losing the ground station does not stop the flight")
+    elif int(p[name]) == s.own_system_id:
+        report.problems.append(f"{name} is {int(p[name])}, the daemon's own system id: its heartbeats would keep "
+                               f"ArduPilot's GCS failsafe (FS_GCS_ENABLE {int(p['FS_GCS_ENABLE'])}) from ever "
+                               f"firing; set {name} to the ground station's id (255)")
 
 
 def _mission(s: PreflightSnapshot, report: PreflightReport) -> None:

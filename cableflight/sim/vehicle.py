@@ -58,7 +58,7 @@ REAL32, INT8, INT16, INT32 = (mav.MAV_PARAM_TYPE_REAL32, mav.MAV_PARAM_TYPE_INT8
                               mav.MAV_PARAM_TYPE_INT32)
 # ArduCopter 4.x defaults for what a cable flight touches (values, MAVLink types).
 DEFAULT_PARAMS: dict[str, tuple[float, int]] = {
-    "SYSID_THISMAV": (1, INT16), "ARMING_CHECK": (1, INT32), "DISARM_DELAY": (10, INT8),
+    "SYSID_THISMAV": (1, INT16), "SYSID_MYGCS": (255, INT16), "ARMING_CHECK": (1, INT32), "DISARM_DELAY": (10, INT8),
     "GUID_TIMEOUT": (3.0, REAL32), "GUID_OPTIONS": (0, INT32),
     "WPNAV_SPEED": (500.0, REAL32), "WPNAV_SPEED_UP": (250.0, REAL32), "WPNAV_SPEED_DN": (150.0, REAL32),
     "WPNAV_ACCEL": (250.0, REAL32), "WPNAV_RADIUS": (200.0, REAL32), "ANGLE_MAX": (3000, INT16),

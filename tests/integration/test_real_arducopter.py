@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import socket
 import subprocess
 from collections.abc import AsyncIterator, Iterator
@@ -88,6 +89,7 @@ def test_real_arducopter_gives_every_audited_parameter_and_is_refused_in_thrust_
     async def body(port: int) -> tuple[PreflightSnapshot, PreflightSnapshot]:
         async with _configured(port, 90.0) as ap:
             params = {name: await ap.commander.get_param(name) for name in AUDITED_PARAMS}
+            params["MAV_GCS_SYSID"] = await ap.commander.get_param("MAV_GCS_SYSID")  # 4.7's name for SYSID_MYGCS
             heartbeat = ap.link.autopilot_heartbeat
             assert heartbeat is not None
             before = _snapshot(params, int(heartbeat.type))
@@ -100,8 +102,11 @@ def test_real_arducopter_gives_every_audited_parameter_and_is_refused_in_thrust_
         before, after = asyncio.run(body(port))
     assert before.vehicle_type == mav.MAV_TYPE_QUADROTOR
     assert before.params["ANGLE_MAX"] == 3000 and before.params["WPNAV_SPEED_UP"] > 0  # as copter.parm leaves them
+    assert before.params["MAV_GCS_SYSID"] == 255
     report = check(before)
     assert report.passed, report.reason
+    gcs_on_us = dataclasses.replace(before, params=before.params | {"FS_GCS_ENABLE": 1.0, "MAV_GCS_SYSID": 1.0})
+    assert "MAV_GCS_SYSID is 1, the daemon's own system id" in check(gcs_on_us).reason
     refused = check(after)
     assert refused.problems == ["GUID_OPTIONS is 8: bit 3 reads the thrust field as thrust, but the daemon commands "
                                 "a climb rate; set GUID_OPTIONS = 0"]

@@ -13,7 +13,8 @@ from cableflight.mavlink.ardupilot import thrust_from_climb_rate
 from cableflight.mission.preflight import PreflightSnapshot, check
 
 GOOD_PARAMS = {"GUID_TIMEOUT": 3.0, "GUID_OPTIONS": 0.0, "FS_THR_ENABLE": 1.0, "FENCE_ENABLE": 1.0,
-               "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0, "ANGLE_MAX": 3000.0}
+               "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0, "ANGLE_MAX": 3000.0, "FS_GCS_ENABLE": 1.0,
+               "SYSID_MYGCS": 255.0}
 
 
 def _ready(**changes: object) -> PreflightSnapshot:
@@ -76,3 +77,21 @@ def test_only_a_multirotor_is_flown(vehicle_type: int | None, flies: bool) -> No
     if not flies:
         assert report.problems == [f"the vehicle is MAV_TYPE {vehicle_type}, not a multirotor: the NMPC's model "
                                    f"(Eq. 5) is a multirotor's attitude and thrust"]
+
+
+@pytest.mark.parametrize("name", ["SYSID_MYGCS", "MAV_GCS_SYSID"])
+def test_a_gcs_failsafe_watching_the_daemons_own_id_is_refused(name: str) -> None:
+    # ArduCopter <= 4.6 calls it SYSID_MYGCS, 4.7 MAV_GCS_SYSID: the daemon's heartbeats would hold it off.
+    params = {k: v for k, v in GOOD_PARAMS.items() if k != "SYSID_MYGCS"} | {name: 1.0}
+    assert check(_ready(params=params, own_system_id=1)).problems == [
+        f"{name} is 1, the daemon's own system id: its heartbeats would keep ArduPilot's GCS failsafe "
+        f"(FS_GCS_ENABLE 1) from ever firing; set {name} to the ground station's id (255)"]
+    assert check(_ready(params=params, own_system_id=2)).passed
+
+
+def test_without_a_gcs_failsafe_a_warning_not_a_refusal() -> None:
+    report = check(_ready(params=GOOD_PARAMS | {"FS_GCS_ENABLE": 0.0, "SYSID_MYGCS": 1.0}, own_system_id=1))
+    assert report.passed
+    assert "FS_GCS_ENABLE is 0: losing the ground station does not stop the flight" in report.warnings
+    no_id = {k: v for k, v in GOOD_PARAMS.items() if k != "SYSID_MYGCS"}  # a firmware with neither name
+    assert check(_ready(params=no_id)).passed
