@@ -116,6 +116,9 @@ def _run(config: Config, channels: _Channels, max_backlog_us: int | None, daemon
                 newest_in = int(batch["t"][-1]) if len(batch) else next_update
                 _offer(channels.results, TimedEstimate(estimate, newest_in), channels.counters)
                 channels.counters[_UPDATES] += 1
+                # A worker working through a backlog is alive: beat per update, not per pass (a file fed at
+                # once, never skipped, is hundreds of updates in one pass, over a second on a busy core).
+                channels.counters[_HEARTBEAT_NS] = time.monotonic_ns()
                 next_update += period
     finally:
         ring.close()
