@@ -59,6 +59,15 @@ class Control:
         self._step_times = (math.nan, math.nan, math.nan)  # the last step's estimate collected, start, end
         flight.ap.sender.on_sent = self._on_sent
 
+    def begin(self) -> None:
+        """Streaming starts (a launch, a resume): a fresh warm-up, and the alarms of the steps before it
+        cleared. A HOLD for five failed solves, or for a load predicted outside the fence, left them set with
+        no step in HOLD to clear them: the health check would hold again the moment an operator resumed,
+        before the first new step could say otherwise."""
+        self.warm_up_pending = True  # no warm start from a flight that is over: a fresh one first
+        self.failures_in_row = 0
+        self.predicted_load_in_fence = True
+
     async def run(self) -> None:
         d = self.flight.config.daemon
         period = 1.0 / d.min_control_hz

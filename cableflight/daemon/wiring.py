@@ -103,7 +103,7 @@ class Daemon:
             self.ap.stop_streaming()
         elif action is Action.START_STREAMING:
             self.route.begin()
-            self.control.warm_up_pending = True  # no warm start from a flight that is over: a fresh one first
+            self.control.begin()
         elif action in (Action.CONTROL_NORMAL, Action.CONTROL_PREDICT, Action.CONTROL_NO_SWING):
             self.control.mode = action
         elif action is Action.RUN_PREFLIGHT:

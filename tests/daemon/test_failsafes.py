@@ -83,19 +83,27 @@ def test_an_estimator_crash_is_restarted_and_the_flight_carries_on(tmp_path: Pat
     assert "NO_SWING_FEEDBACK" in _verdict_tiers(tmp_path)
 
 
-def test_nmpc_deadline_overruns_fall_back_then_hold(tmp_path: Path) -> None:
+def test_nmpc_deadline_overruns_fall_back_then_hold_and_an_operator_resumes(tmp_path: Path) -> None:
     async def body(f: Flight) -> None:
         await f.state(FlightState.ACTIVE, 40.0)
+        deadline = f.daemon.control.loop.deadline_s
         f.daemon.control.loop.deadline_s = 1e-7  # every solve is late: the fallback answers instead
         await f.state(FlightState.HOLD, 5.0)
         await f.until(lambda: f.vehicle.mode == CopterMode.BRAKE, 5.0, "BRAKE on the vehicle")
+        f.daemon.control.loop.deadline_s = deadline  # the solver is itself again; the operator resumes
+        resumed_at = f.vehicle.now_s
+        assert (await f.daemon.operator_commands("resume"))["ok"]
+        # The five failures before the HOLD must not hold it again before a new step has run (the fault
+        # campaign found resume after resume undone within a millisecond).
+        await f.targets(50, resumed_at, "after the resume")
+        assert f.daemon.state is FlightState.ACTIVE
 
     fly(tmp_path, body)
     commands = records(tmp_path, "command")
     fallback = [c for c in commands if c["source"] == "fallback"]
     assert len(fallback) == 5 and all(str(c["status"]).startswith("late") for c in fallback)
     hold = [r for r in records(tmp_path, "transition") if r["to"] == "hold"]
-    assert "NMPC failed 5 times in a row" in str(hold[0]["reason"])
+    assert len(hold) == 1 and "NMPC failed 5 times in a row" in str(hold[0]["reason"])
 
 
 def test_link_loss_stops_streaming_and_needs_the_operator(tmp_path: Path) -> None:
