@@ -323,20 +323,20 @@ def _bad_answers(rig: Rig, steps: int, late: bool) -> Callable[[], None]:
     return lambda: setattr(loop.nmpc, "solve", solve)
 
 
-async def nmpc_nonfinite(rig: Rig) -> float:
+async def _spoiled_solves(rig: Rig, late: bool) -> float:
     steps = int(rig.rng.integers(1, 9))
-    restore = _bad_answers(rig, steps, late=False)
+    restore = _bad_answers(rig, steps, late)
     await asyncio.sleep(0.3)
     restore()
     return float(steps)
+
+
+async def nmpc_nonfinite(rig: Rig) -> float:
+    return await _spoiled_solves(rig, late=False)
 
 
 async def nmpc_late(rig: Rig) -> float:
-    steps = int(rig.rng.integers(1, 9))
-    restore = _bad_answers(rig, steps, late=True)
-    await asyncio.sleep(0.3)
-    restore()
-    return float(steps)
+    return await _spoiled_solves(rig, late=True)
 
 
 async def battery_low(rig: Rig) -> float:
