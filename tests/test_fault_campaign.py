@@ -37,3 +37,15 @@ def test_targets_are_forbidden_after_active_ends_and_out_of_guided_past_a_heartb
     # 20.05: in flight as the HOLD began (0.1 s grace); 20.5: after it; 32.5: out of GUIDED 0.5 s, within the
     # heartbeat the daemon hears it by; 33.5: 1.5 s, past it; 36.0: after the kill.
     assert faults._forbidden(targets, spans, modes) == [20.5, 33.5, 36.0]
+
+
+def test_a_silence_past_the_link_timeout_is_handled_by_either_failsafe_path() -> None:
+    limits = faults.dry_run_config().failsafe
+    for reason in ("autopilot silent for 3.0 s", "link lost: streaming stopped, the autopilot's failsafes act"):
+        log = faults.Log([{"t_s": 13.0, "kind": "transition", "frm": "active", "to": "failsafe", "reason": reason}])
+        long = faults.Injection(0, "link_loss", 10.0, 4.6, end_s=20.0)
+        faults.JUDGES["link_loss"](log, long, limits)
+        assert long.handled and long.react_s == 3.0
+    short = faults.Injection(0, "link_loss", 10.0, 2.0, end_s=20.0)
+    faults.JUDGES["link_loss"](faults.Log([]), short, limits)
+    assert short.handled and short.react_s is None

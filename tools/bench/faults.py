@@ -574,7 +574,10 @@ def _ladder(log: Log, inj: Injection, limits: Any) -> None:
 
 
 def _judge_link_loss(log: Log, inj: Injection, limits: Any) -> None:
-    lost = [r for r in log.transitions(inj.t_s, inj.end_s, "failsafe") if "link lost" in str(r["reason"])]
+    # The link task's LinkDown says "link lost"; the health check's LINK_LOST verdict, often first, "autopilot
+    # silent for 3.0 s".
+    lost = [r for r in log.transitions(inj.t_s, inj.end_s, "failsafe")
+            if "link lost" in str(r["reason"]) or "autopilot silent" in str(r["reason"])]
     timeout = limits.link_timeout_s
     inj.react_s = float(lost[0]["t_s"]) - inj.t_s if lost else None
     if inj.param > timeout + 0.3:
@@ -675,6 +678,20 @@ def _result(index: int, kind: str, faults: list[str], injections: list[Injection
                         str(transitions[-1]["to"]) if transitions else "none", len(bad), injections)
 
 
+def rejudge(results_json: Path, kept: Path, limits: Any) -> list[FlightResult]:
+    """A campaign's results judged again from its --json and its --keep logs, when a judge's rule is mended
+    without flying again; which targets were forbidden stays the flights' own verdict."""
+    results = []
+    for raw in json.loads(results_json.read_text(encoding="utf-8")):
+        injections = [Injection(**i) for i in raw.pop("injections")]
+        flight = FlightResult(**raw, injections=injections)
+        log = _read(kept / f"flight-{flight.index:02d}")
+        for inj in injections:
+            JUDGES[inj.fault](log, inj, limits)
+        results.append(flight)
+    return results
+
+
 # ---------------------------------------------------------------------------------------- the campaign
 def draw_flights(count: int, seed: int, disk_full_possible: bool,
                  only: tuple[str, ...] = FAULTS) -> list[tuple[str, list[str]]]:
@@ -763,6 +780,8 @@ def main() -> int:
                         help="comma-separated: draw only these (default all)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="every injection, as JSON")
     parser.add_argument("--keep", type=Path, metavar="DIR", help="copy each flight's logs here")
+    parser.add_argument("--rejudge", type=Path, metavar="JSON", help="judge a campaign's --json and --keep DIR "
+                        "again, flying nothing")
     parser.add_argument("--no-append", action="store_true", help="print only, do not touch docs/reliability.md")
     args = parser.parse_args()
     if args.flights < 1:
@@ -770,9 +789,14 @@ def main() -> int:
     only = tuple(f for f in args.faults.split(",") if f)
     if unknown := [f for f in only if f not in FAULTS]:
         parser.error(f"--faults: unknown {', '.join(unknown)} (known: {', '.join(FAULTS)})")
+    limits = dry_run_config().failsafe
+    if args.rejudge:
+        if not args.keep:
+            parser.error("--rejudge needs --keep DIR, the campaign's kept logs")
+        judged = rejudge(args.rejudge, args.keep, limits)
+        return _report(args, judged, any(i.fault == "disk_full" for r in judged for i in r.injections))
     if not _in_namespace() and (code := _reexec_in_namespace()) is not None:
         return code
-    limits = dry_run_config().failsafe
     results: list[FlightResult] = []
     with tempfile.TemporaryDirectory() as tmp:
         disk = Path(tmp) / "disk"
@@ -799,13 +823,17 @@ def main() -> int:
         finally:
             if disk_full_possible:
                 subprocess.run(["umount", str(disk)], check=False, capture_output=True)
+    return _report(args, results, disk_full_possible)
+
+
+def _report(args: argparse.Namespace, results: list[FlightResult], disk_full_possible: bool) -> int:
     table, ok = _summary(results, disk_full_possible)
     print(table)
-    if args.json:
+    if args.json and not args.rejudge:
         args.json.write_text(json.dumps([asdict(r) for r in results], indent=1), encoding="utf-8")
     if not args.no_append:
         append_section("reliability.md", "Fault campaign",
-                       f"{args.flights} flights (seed {args.seed}), {FAULTS_PER_FLIGHT} faults a flight at random "
+                       f"{len(results)} flights (seed {args.seed}), {FAULTS_PER_FLIGHT} faults a flight at random "
                        f"times, every {KILL_EVERY}th flight the daemon as its own process, killed and restarted; "
                        "the operator resumes a HOLD and restarts after a FAILSAFE.", table)
     return 0 if ok else 1
