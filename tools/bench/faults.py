@@ -557,11 +557,14 @@ def _estimate_outage(log: Log, start: float, end: float) -> float:
 
 
 def _ladder(log: Log, inj: Injection, limits: Any) -> None:
-    """The estimate's tiers: the worst tier must be the one the outage called for."""
-    outage = _estimate_outage(log, inj.t_s, inj.end_s)
-    worst, first = _max_tier(log, inj.t_s, inj.end_s)
-    held = bool(log.transitions(inj.t_s, inj.end_s, "hold"))
+    """The estimate's tiers: the worst tier must be the one the outage called for. Judged while the fault
+    lasts and for the hold time and 2 s after: a flight's last fault must not count the landing, where the
+    cable lies on the ground and no estimate is valid, as its outage."""
     hold_s, no_swing_s = limits.hold_after_s, limits.no_swing_feedback_after_s
+    end = min(inj.end_s, inj.t_s + inj.param + hold_s + 2.0)
+    outage = _estimate_outage(log, inj.t_s, end)
+    worst, first = _max_tier(log, inj.t_s, end)
+    held = bool(log.transitions(inj.t_s, end, "hold"))
     camera_or_worker_down = inj.fault in ("camera_unplug", "worker_kill", "worker_hang")
     needs_hold = outage > hold_s + 0.2
     may_hold = outage > hold_s - 0.2
