@@ -565,7 +565,9 @@ def _ladder(log: Log, inj: Injection, limits: Any) -> None:
     outage = _estimate_outage(log, inj.t_s, end)
     worst, first = _max_tier(log, inj.t_s, end)
     held = bool(log.transitions(inj.t_s, end, "hold"))
-    camera_or_worker_down = inj.fault in ("camera_unplug", "worker_kill", "worker_hang")
+    # An unplugged camera or a dead worker is known at once (NO_SWING_FEEDBACK); a hung worker only by its
+    # estimates' age until its heartbeat is WORKER_STALL_S (2 s) old.
+    camera_or_worker_down = inj.fault in ("camera_unplug", "worker_kill")
     needs_hold = outage > hold_s + 0.2
     may_hold = outage > hold_s - 0.2
     needs_feedback_tier = outage > no_swing_s + 0.1 or (camera_or_worker_down and outage > 0.3)
