@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from pathlib import Path
@@ -87,3 +88,25 @@ def test_a_second_start_never_overwrites_and_old_recordings_go_past_the_budget(t
     total = sum(f.stat().st_size for f in (tmp_path / "budget").glob("rec-*"))
     assert len(kept) < len(rec.files) and rec.files[-1] in kept  # the oldest went, never the newest
     assert total <= 120_000 + 2 * 60_000  # the budget, give or take the file being written
+
+
+def test_a_disk_that_refuses_writes_stops_the_recording_not_the_flight(tmp_path: Path) -> None:
+    """The recording's descriptor on /dev/full (the kernel's ENOSPC, as a full disk): no error reaches the
+    event intake, the events are counted as lost, and a second later a new pair of files takes the rest."""
+    now = [0.0]
+    rec = Recorder(tmp_path, 346, 260, clock=lambda: now[0])
+    rec.events(_events(1000))
+    full = os.open("/dev/full", os.O_WRONLY)
+    assert rec._events_fh is not None
+    os.dup2(full, rec._events_fh.fileno())
+    os.close(full)
+    rec.events(_events(1000, 10_000))  # refused
+    rec.events(_events(1000, 20_000))  # still refused: no new file before the retry
+    rec.attitude(20_000, 0.0, 0.0, 0.0)
+    assert rec.lost_events == 2000 and len(rec.files) == 1
+    now[0] += 1.5
+    rec.events(_events(1000, 30_000))
+    rec.close()
+    assert rec.lost_events == 2000 and len(rec.files) == 2
+    resumed = read_events(rec.files[1]).events
+    assert len(resumed) == 1000 and int(resumed["t"][0]) == 30_000
