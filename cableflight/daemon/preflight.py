@@ -15,7 +15,7 @@ from cableflight.daemon.route import Route
 from cableflight.logs import get_logger
 from cableflight.mavlink.commands import CommandError
 from cableflight.mission.failsafe import FailsafeLimits
-from cableflight.mission.preflight import REQUIRED_PARAMS, PreflightSnapshot, check
+from cableflight.mission.preflight import GCS_SYSID_PARAMS, REQUIRED_PARAMS, PreflightSnapshot, check
 from cableflight.mission.states import FlightState, OperatorStart, PreflightResult
 from cableflight.runtime.sources import EventIntake
 
@@ -24,9 +24,6 @@ __all__ = ["AUDITED_PARAMS", "Preflight"]
 log = get_logger("cableflight.daemon")
 PREFLIGHT_PERIOD_S = 0.5
 AUDITED_PARAMS = (*REQUIRED_PARAMS, "FENCE_ALT_MAX", "FENCE_RADIUS")
-# The ground station ArduCopter's GCS failsafe watches: SYSID_MYGCS up to 4.6, MAV_GCS_SYSID from 4.7. The
-# one the firmware lacks goes unanswered: asked once, not retried.
-GCS_SYSID_PARAMS = ("SYSID_MYGCS", "MAV_GCS_SYSID")
 
 
 class Preflight:
@@ -65,7 +62,7 @@ class Preflight:
     async def _gcs_sysid(self) -> None:
         if any(name in self.params for name in GCS_SYSID_PARAMS) or self._gcs_sysid_absent:
             return
-        for name in GCS_SYSID_PARAMS:
+        for name in GCS_SYSID_PARAMS:  # the one the firmware lacks goes unanswered: asked once, not retried
             try:
                 self.params[name] = await self.flight.ap.commander.get_param(name, tries=1)
                 return

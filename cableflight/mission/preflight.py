@@ -21,11 +21,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from cableflight.mavlink.ardupilot import GUID_OPTIONS_THRUST_AS_THRUST
 
-__all__ = ["PreflightReport", "PreflightSnapshot", "check"]
+__all__ = ["GCS_SYSID_PARAMS", "PreflightReport", "PreflightSnapshot", "check"]
 
 FloatArray = npt.NDArray[np.float64]
 REQUIRED_PARAMS = ("GUID_TIMEOUT", "GUID_OPTIONS", "FS_THR_ENABLE", "FENCE_ENABLE", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
                    "ANGLE_MAX", "FS_GCS_ENABLE")
+# The ground station ArduCopter's GCS failsafe watches: SYSID_MYGCS up to 4.6, MAV_GCS_SYSID from 4.7 (a
+# firmware has one of them).
+GCS_SYSID_PARAMS = ("SYSID_MYGCS", "MAV_GCS_SYSID")
 # MAV_TYPEs ArduCopter reports for multirotor frames (a traditional helicopter is MAV_TYPE_HELICOPTER, 4).
 MULTIROTOR_TYPES = frozenset({mav.MAV_TYPE_QUADROTOR, mav.MAV_TYPE_COAXIAL, mav.MAV_TYPE_HEXAROTOR,
                               mav.MAV_TYPE_OCTOROTOR, mav.MAV_TYPE_TRICOPTER, mav.MAV_TYPE_DODECAROTOR,
@@ -117,7 +120,7 @@ def _gcs_failsafe(s: PreflightSnapshot, report: PreflightReport) -> None:
     it has heard one. When the ground station goes quiet it leaves GUIDED, and the daemon stops at the mode
     change; if that id were the daemon's own, the daemon's heartbeats would hold the failsafe off for good."""
     p = s.params
-    name = next((n for n in ("MAV_GCS_SYSID", "SYSID_MYGCS") if n in p), None)
+    name = next((n for n in GCS_SYSID_PARAMS if n in p), None)
     if "FS_GCS_ENABLE" not in p or name is None:
         return
     if p["FS_GCS_ENABLE"] == 0:
