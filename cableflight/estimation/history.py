@@ -41,6 +41,10 @@ class DetectionHistory:
         self._end += 1
         self._size = min(self._size + 1, self.capacity)
 
+    def clear(self) -> None:
+        """Forget every detection (they came from a track that was not the cable)."""
+        self._end = self._size = 0
+
     def times_us(self) -> npt.NDArray[np.int64]:
         """Detection times, oldest first (a view)."""
         return self._t[self._end - self._size : self._end]

@@ -193,6 +193,7 @@ class _Update:
     t_now_us: int
     counts: FloatArray
     time_sums: FloatArray
+    on_counts: FloatArray
 
 
 class PencilWindow:
@@ -210,10 +211,12 @@ class PencilWindow:
         n = pencil.rays * pencil.cells
         self.counts = np.zeros(n)
         self.time_sums = np.zeros(n)  # sum of count x (the update's mean event time - epoch)
+        self.on_counts = np.zeros(n)  # the counts' ON events
         self.epoch_us: int | None = None
         self._updates: deque[_Update] = deque()
         self._t_now = -(2**62)
         self._width, self._height = pencil.camera.width, pencil.camera.height
+        self._off_cell = pencil.index * 2  # by pixel (int32, as the index: half the cache of intp)
 
     @property
     def newest_us(self) -> int:
@@ -231,24 +234,33 @@ class PencilWindow:
         on_sensor = (x < self._width) & (y < self._height)
         if not bool(on_sensor.all()):
             events, x, y = events[on_sensor], x[on_sensor], y[on_sensor]
-        cells = self.pencil.index[y * self._width + x]
-        counts = np.bincount(cells, minlength=self.counts.size).astype(np.float64)
+        # Each cell's OFF and ON events in one count (one bincount for both: a second costs as much again).
+        cells = self._off_cell[y * self._width + x] + (events["p"] > 0)
+        by_polarity = np.bincount(cells, minlength=2 * self.counts.size).astype(np.float64).reshape(-1, 2)
+        on = by_polarity[:, 1].copy()
+        counts = by_polarity[:, 0] + on  # (sum(axis=1) over pairs takes 20x as long)
         # An update's events span one update period: their cells' time is the update's mean event time,
         # rounded to the microsecond so the sums stay integers and leave the window exactly.
         t_mean = round(float(events["t"].astype(np.float64).mean())) - self.epoch_us if events.shape[0] else 0
-        update = _Update(t_now_us, counts, counts * t_mean)
+        update = _Update(t_now_us, counts, counts * t_mean, on)
         self._updates.append(update)
         self.counts += update.counts
         self.time_sums += update.time_sums
+        self.on_counts += update.on_counts
         oldest_kept = t_now_us - self.window_us
         while self._updates and self._updates[0].t_now_us <= oldest_kept:
             gone = self._updates.popleft()
             self.counts -= gone.counts
             self.time_sums -= gone.time_sums
+            self.on_counts -= gone.on_counts
 
     def grid(self) -> FloatArray:
         """The window's event counts as (rays, cells)."""
         return self.counts.reshape(self.pencil.rays, self.pencil.cells)
+
+    def on_grid(self) -> FloatArray:
+        """The window's ON event counts as (rays, cells)."""
+        return self.on_counts.reshape(self.pencil.rays, self.pencil.cells)
 
     def time_grid(self) -> FloatArray:
         """The counts' time sums (us since epoch_us) as (rays, cells)."""

@@ -160,6 +160,8 @@ class CableEstimator:
             _lap(timer, "window")
             R_WB = attitude.rotation(t_now_us)
             measurement, self.last_prediction = self.rays.measure(self.track, t_now_us, R_WB, streaming)
+            if self.rays.rejected:
+                self._drop_track()
             candidates = int(np.count_nonzero(self.rays.rays.counts))
         else:
             self.window.advance(events, t_now_us)
@@ -179,6 +181,15 @@ class CableEstimator:
         estimate = self._estimate(t_now_us, R_WB, measurement, candidates, timer)
         _lap(timer, "geometry")
         return estimate
+
+    def _drop_track(self) -> None:
+        """The track was on ground, not the cable: what it measured goes, and the pendulum it corrected (the
+        estimate is not valid again until a new track has lasted min_history_ms)."""
+        self.rays.rejected = False  # type: ignore[union-attr]
+        self.history.clear()
+        self.pendulum.stop()
+        self.track.forget()
+        self.last_measurement = None
 
     def _remember(self, m: CableMeasurement, attitude: AttitudeSource) -> None:
         """Store the detection as a direction in W (Eq. 10-11 through the attitude when it was seen)."""

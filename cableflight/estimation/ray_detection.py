@@ -21,7 +21,12 @@ min_sigmas from the spread of the other rays that show a run at all. Either way 
 image (a line on the ground runs on to the far border; a load does not), and it is a cable hanging into
 view: at least min_length_px of it supported, and (acquiring) at least min_support of its cells from the
 border to the end (a cable moving in the image makes events along its whole length; texture lined up
-with a ray for a stretch does not).
+with a ray for a stretch does not); tracking, as far as even a still cable could be seen there.
+
+A band is judged only where the ground on both of its sides lies in the image: judged by one side, where a
+ray runs along the image's border, a band stands out by chance twice as often. And a new track's band must
+hold both polarities (a cable darkens and lightens what it passes over; the edge of a darker or brighter
+region lined up with a ray makes one).
 """
 
 from __future__ import annotations
@@ -77,6 +82,7 @@ class _Evidence:
     density: FloatArray  # the ground's events per pixel about each ray and cell (rays, cells)
     running: FloatArray  # each ray's evidence summed from its start (rays, cells)
     above: npt.NDArray[np.bool_]  # cells whose band beats the allowance
+    visible: FloatArray | float  # how far a still cable would show in each cell (1 acquiring: everywhere)
     area: FloatArray  # pixels per cell (rays, cells)
     first: int  # the pencil's ray bin of row 0 (the rays scored may be the gate's only)
 
@@ -102,7 +108,7 @@ class _Bands:
     right_area: FloatArray
     has_left: npt.NDArray[np.bool_]  # the pencil's edge leaves that side some bins
     has_right: npt.NDArray[np.bool_]
-    inside: npt.NDArray[np.bool_]
+    inside: npt.NDArray[np.bool_]  # judged: in the image, with ground on both sides
     cable_share: FloatArray  # the share of each band the cable's image covers
 
 
@@ -120,17 +126,22 @@ def _bands(area: FloatArray, half: npt.NDArray[np.int64], share: FloatArray, k: 
     near_lo, near_hi = flat(b - half), flat(b + half + 1)
     far_lo, far_hi = flat(b - half - k), flat(b + half + 1 + k)
     area_cs = np.vstack([np.zeros((1, cells)), np.cumsum(area, axis=0)])
-    left_area = np.maximum(_band_sums(area_cs, far_lo, near_lo), 1.0)
-    right_area = np.maximum(_band_sums(area_cs, near_hi, far_hi), 1.0)
-    return _Bands(near_lo, near_hi, far_lo, far_hi, left_area, right_area, far_lo < near_lo, near_hi < far_hi,
-                  area > 0, share)
+    left_area = _band_sums(area_cs, far_lo, near_lo)
+    right_area = _band_sums(area_cs, near_hi, far_hi)
+    # A band is judged only against ground on both sides, each holding at least its own pixels: where a
+    # ray runs along the image's border one side lies off the image, and a band judged by one side
+    # stands out by chance twice as often (the no-cable scenes' tracks hugged the side borders).
+    band_area = _band_sums(area_cs, near_lo, near_hi)
+    judged = (area > 0) & (left_area >= band_area) & (right_area >= band_area)
+    return _Bands(near_lo, near_hi, far_lo, far_hi, np.maximum(left_area, 1.0), np.maximum(right_area, 1.0),
+                  far_lo < near_lo, near_hi < far_hi, judged, share)
 
 
 def _standing_out(area: FloatArray, bands: _Bands, grid: FloatArray, noise_sigmas: float, tracking: bool
-                  ) -> tuple[FloatArray, FloatArray]:
+                  ) -> tuple[FloatArray, FloatArray, FloatArray | float]:
     """Per bin and cell, the band's summed standing out from the ground (in units of its variance,
-    capped, less its mean under the ground alone, less noise_sigmas of its spread) and the ground's
-    density about it."""
+    capped, less its mean under the ground alone, less noise_sigmas of its spread), the ground's
+    density about it, and (tracking; 1 acquiring) how far a still cable could show itself there."""
     inside = bands.inside
     zero = np.zeros((1, grid.shape[1]))
     grid_cs = np.vstack([zero, np.cumsum(grid, axis=0)])
@@ -173,14 +184,14 @@ def _standing_out(area: FloatArray, bands: _Bands, grid: FloatArray, noise_sigma
         visible = np.minimum(hidden * hidden / (dispersion * (band_expected + 1.0)), 1.0)
     cable = _band_sums(chi_cs, bands.near_lo, bands.near_hi) - noise_sigmas * _allowance(
         null_cs, bands.near_lo, bands.near_hi, visible)
-    return cable, density
+    return cable, density, visible
 
 
 def _evidence(area: FloatArray, bands: _Bands, grid: FloatArray, settings: RaySettings, first: int = 0,
               tracking: bool = False) -> _Evidence:
-    band, density = _standing_out(area, bands, grid, settings.noise_sigmas, tracking)
+    band, density, visible = _standing_out(area, bands, grid, settings.noise_sigmas, tracking)
     evidence = np.where(bands.inside, band, 0.0)
-    return _Evidence(grid, density, np.cumsum(evidence, axis=1), evidence > 0.0, area, first)
+    return _Evidence(grid, density, np.cumsum(evidence, axis=1), evidence > 0.0, visible, area, first)
 
 
 def _allowance(null_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np.intp],
@@ -320,6 +331,34 @@ def _stands_out(running: FloatArray, ray: int, score: float, k: int) -> float:
 END_CELLS = 10
 
 
+# A cable darkens each pixel it comes over and lightens it as it leaves (or, still over moving ground, hides
+# the texture between two edges of opposite sign): its band holds both polarities about equally. The edge
+# of a region brighter or darker than the ground around it makes one. The run's band is taken for such an
+# edge when its minority polarity is under this share of its events (halfway between the two), and
+# further under half than chance allows. Only a new track is asked: where the ground darkens or
+# brightens as a whole (a cloud's shadow, a large patch passing) the events about a cable already
+# tracked are the ground's, of its one sign (blob ground, seed 102: 42 updates on the cable itself).
+MIN_POLARITY_SHARE = 0.25
+
+
+def _one_signed(window: PencilWindow, ray: int, cells: npt.NDArray[np.intp]) -> bool:
+    """Whether the events in the band of the pencil's ray bin `ray`, over these cells, are mostly of one polarity."""
+    pencil = window.pencil
+    half = pencil.half_width[ray, cells]
+    offsets = np.arange(-int(half.max(initial=0)), int(half.max(initial=0)) + 1)
+    rows = np.broadcast_to(ray + offsets[:, None], (offsets.size, cells.size))
+    inside = (np.abs(offsets)[:, None] <= half[None, :]) & (rows >= 0) & (rows < pencil.rays)
+    rows = np.clip(rows, 0, pencil.rays - 1)
+    columns = np.broadcast_to(cells[None, :], rows.shape)
+    total = float(window.grid()[rows, columns][inside].sum())
+    if total <= 0.0:
+        return False
+    on = float(window.on_grid()[rows, columns][inside].sum())
+    minority = min(on, total - on)
+    # and so far under half that a band of both alike would show so few once in a thousand (3 sigma)
+    return minority < MIN_POLARITY_SHARE * total and minority < 0.5 * total - 1.5 * math.sqrt(total)
+
+
 def _detection(window: PencilWindow, ev: _Evidence, ray: int, cell: int, sigmas: float,
                settings: RaySettings, acquiring: bool) -> RayDetection | None:
     """The detection on row `ray` of the rays scored (the pencil's ray bin ev.first + ray), ending at `cell`."""
@@ -345,8 +384,16 @@ def _detection(window: PencilWindow, ev: _Evidence, ray: int, cell: int, sigmas:
     epoch = window.epoch_us or 0
     times = window.time_grid()[ev.first + lo : ev.first + hi, last]
     t_us = epoch + round(float(times.sum()) / n) if n > 0 else window.newest_us
-    support = int(ev.above[ray, : cell + 1].sum())
-    seen = int((area[ray, : cell + 1] > 0).sum())
-    if support * pencil.cell_px < settings.min_length_px or (acquiring and support < settings.min_support * seen):
-        return None  # not a cable hanging into view: too short, or (acquiring) not continuous from the border
+    supported = ev.above[ray, : cell + 1]
+    support = int(supported.sum())
+    # The cells from the border to the end where a cable would show itself: all of them acquiring;
+    # tracking, as far as even a still cable could be seen there (its near part, thick, over busy ground).
+    visible = ev.visible if isinstance(ev.visible, float) else ev.visible[ray, : cell + 1]
+    # A cell of the image that cannot be judged (a ray along the image's border) counts as one that did
+    # not show the cable: a run there cannot be told from the ground.
+    could_show = float(np.sum((area[ray, : cell + 1] > 0) * visible))
+    if support * pencil.cell_px < settings.min_length_px or support < settings.min_support * could_show:
+        return None  # not a cable hanging into view: too short, or not continuous from the border
+    if acquiring and _one_signed(window, ev.first + ray, np.flatnonzero(supported)):
+        return None  # the edge of a region brightening or darkening, lined up with the ray
     return RayDetection(pencil.line(coord), (u, v), (float(du), float(dv)), int(t_us), support, sigmas)

@@ -1,6 +1,10 @@
 """The end of the cable on the best ray of the pencil (ray_detection.py), taken into the track: gated
 around the track's prediction while it lives, confirmed when it starts, a quiet gate taken as a still
-cable where it was."""
+cable where it was, and the track dropped, with all it measured, once it has found its cable in under
+half of its updates (CableTrack.tally): ground texture lines up with a ray near the last one now and
+then, a cable in view is found in nearly every update. On the development scenes with no cable in view
+such tracks lived 230-775 ms, found in 20-30 % of their updates, long enough for a valid estimate of a
+swing of 20-30 deg."""
 
 from __future__ import annotations
 
@@ -27,6 +31,7 @@ class RayMeasurement:
             est.ray_background_bins, est.ray_noise_sigmas, est.ray_min_sigmas, est.gate_px, est.edge_margin_px,
             est.ray_min_length_px, est.ray_min_support,
         ))
+        self.rejected = False  # the latest update found the track was not on a cable: the estimator drops it
 
     def measure(self, track: CableTrack, t_now_us: int, R_WB: FloatArray,
                 streaming: bool) -> tuple[CableMeasurement | None, tuple[float, float] | None]:
@@ -42,16 +47,22 @@ class RayMeasurement:
             if (gate is not None and streaming and track.pendulum_settled()
                     and self.detector.events_near(self.rays, gate) <= self.est.quiet_max_events):
                 track.stay_still(t_now_us, R_WB)
+                track.tally(found=True)
                 return None, predicted  # a still cable makes no events: it is where it was
             track.misses += 1
+            if gate is not None and streaming and not track.tally(found=False):  # no events: no evidence
+                self.rejected = True
             return None, predicted
         end = np.array(found.end_px)
         if predicted is None:
             if not track.confirmed(end):
                 return None, predicted
             track.restart(t_now_us)
+        else:
+            track.tally(found=True)
         track.last_seen, track.last_seen_us = track.seen(end, found.line, fresh=predicted is None), t_now_us
         # The run ends at the far side of the load's outline: its centre lies a load radius back, and
         # h(u, v) puts it end_offset_m past the cable's end (a ball hung at its top: its radius).
         u, v = track.stepped_back(*found.end_uv, found.line, self.end_offset_m)
         return CableMeasurement(min(found.t_us, t_now_us), u, v, found.support, found.line), predicted
+

@@ -49,6 +49,8 @@ class CableTrack:
         self.votes: TakeOverVotes | None = None  # a far larger line elsewhere, seen in updates in a row
         self.length = 0  # detections since the track was last (re)acquired
         self.quiet_us = 0  # the latest update at which the tracked cable was quiet (0: never)
+        # Whether the track found its cable, in each of its updates over the last pendulum_coast_ms.
+        self.found: deque[bool] = deque(maxlen=max(1, round(est.pendulum_coast_ms / est.update_period_ms)))
 
     # ----------------------------------------------------------------- where the end is expected
     def prediction(self, t_now_us: int, R_WB: FloatArray) -> tuple[float, float] | None:
@@ -93,10 +95,28 @@ class CableTrack:
         self.tentative = []
         return True
 
+    def tally(self, found: bool) -> bool:
+        """Count whether the track found its cable this update; False once it has in under half of its
+        updates over the last pendulum_coast_ms (reacquire_after of them at least). A cable in view is
+        found in nearly every update (moving, along its whole run; still, as a quiet gate); a track on
+        ground texture only where the texture happens to line up with a ray near the last one."""
+        self.found.append(found)
+        return len(self.found) < self.est.reacquire_after or 2 * sum(self.found) >= len(self.found)
+
+    def forget(self) -> None:
+        """What the track followed was not a cable: the next update acquires afresh."""
+        self.last = self.last_seen = self.line = None
+        self.last_seen_us = 0
+        self.tentative = []
+        self.ends_seen.clear()
+        self.found.clear()
+        self.length = 0
+
     def restart(self, t_now_us: int) -> None:
         """A new track: what it sees first may be ground, not the load. The old track's pendulum is carried
         into it while it is the estimate and still coasting (coasting_within), else it starts afresh."""
         self.length = 0
+        self.found.clear()
         if not (self.pendulum_settled() and self.coasting_within(t_now_us)):
             self.pendulum.stop()
 
