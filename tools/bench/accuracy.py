@@ -58,8 +58,9 @@ def main() -> int:
                 root = args.cache if args.cache is not None else Path(work)
                 recording = cached_recording(name, seed, args.duration, root, partial(make_scene, name))
                 for detector in args.detectors or [None]:
-                    score, rate = score_recording(recording, detector)
-                    rows.append((f"{name} seed {seed}" + (f" {detector}" if detector else ""), score))
+                    scored = score_recording(recording, detector)
+                    rate = scored.events_per_s
+                    rows.append((f"{name} seed {seed}" + (f" {detector}" if detector else ""), scored.accuracy))
                     print(format_accuracy(rows[-1:]).splitlines()[-1], flush=True)
                 rates.append(f"{name} seed {seed}: {rate / 1e6:.2f} Mev/s")
     text = format_accuracy(rows)
