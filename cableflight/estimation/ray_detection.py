@@ -165,10 +165,22 @@ def _standing_out(area: FloatArray, bands: _Bands, grid: FloatArray, noise_sigma
     # bins exceed the sparse side's ground but not their own.
     r_left, r_right = grid - left * area, grid - right * area
     lesser = np.where(r_left * r_right > 0, np.minimum(r_left * r_left, r_right * r_right), 0.0)
-    # Less its mean under the ground alone: 1 where the ground is busy, 0 where it is empty (no events,
-    # no deviation: an empty floor is no evidence against the cable, nor for it).
+    raw = np.where(inside, np.minimum(lesser / (dispersion * (expected + 1.0)), CHI_CAP), 0.0)
+    # Less its mean under the ground alone: expected / (expected + 1), 1 where the ground is busy, 0 where it
+    # is empty (no events, no deviation: an empty floor is no evidence against the cable, nor for it).
+    # Acquiring, that is the Poisson mean, above what the lesser of two sides averages where texture makes
+    # the sides differ: a run of ground costs more than its noise, and a new track must show itself the
+    # more. Tracking, the cable is known to hang there and the question is where it ends: the mean is
+    # scaled down to what this window's ground cells show (their top 1 % left out, as for the dispersion).
+    # With the Poisson mean a tracked run ended where the cable's far part became too thin to see, short
+    # of the load (fine ground at 6 m, development seed 7002: 12 px short at the median, theta_L 6.8 deg;
+    # 0.67 with the measured mean).
     null = np.where(inside, expected / (expected + 1.0), 0.0)
-    chi = np.where(inside, np.minimum(lesser / (dispersion * (expected + 1.0)), CHI_CAP) - null, 0.0)
+    if tracking and scaled.size:
+        ground_raw, ground_null = raw[inside], null[inside]
+        kept = ground_raw <= np.partition(ground_raw, top)[top]
+        null *= min(float(ground_raw[kept].sum()) / max(float(ground_null[kept].sum()), 1e-9), 1.0)
+    chi = np.where(inside, raw - null, 0.0)
     chi_cs = np.vstack([zero, np.cumsum(chi, axis=0)])
     null_cs = np.vstack([zero, np.cumsum(null * null, axis=0)])
     # Tracking, the cable is known to hang there: what would a still cable show in this cell? It hides
