@@ -311,6 +311,13 @@ class RayDetector:
             self._block_bytes -= _nbytes(gone)
         return bands
 
+    def across_px(self, found: RayDetection, predicted_uv: tuple[float, float]) -> float:
+        """How far (px, across the rays, at the predicted end) the found ray lies from the predicted one."""
+        pencil = self.pencil
+        ray_f, _ = pencil.coordinates(*found.end_uv)
+        ray_p, s_p = pencil.coordinates(*predicted_uv)
+        return (ray_f - ray_p) * (1.0 if pencil.at_infinity else abs(s_p))
+
     def events_near(self, window: PencilWindow, uv: tuple[float, float]) -> float:
         """All events in the bins about the ray through uv within the gate of it along the ray: what a
         cable hanging still there would leave (noise alone)."""

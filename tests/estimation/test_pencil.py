@@ -263,3 +263,21 @@ def test_a_line_along_the_image_border_is_no_cable(config: Config) -> None:
     _fly(window, 5, _ground_and_cable(rng, pencil, 5e5, load, 1300), rng)
     found = find_cable(window, None, _settings(config))
     assert found is None or found.end_uv[0] < 300.0
+
+
+
+def test_a_track_found_in_under_half_its_updates_is_dropped(config: Config) -> None:
+    """CableTrack.tally: judged once reacquire_after updates are in, over the last pendulum_coast_ms."""
+    estimator = CableEstimator(config)
+    track, est = estimator.track, config.estimator
+    assert all(track.tally(found=k % 2 == 0) for k in range(est.reacquire_after))  # half: kept
+    assert not track.tally(found=False)  # 5 of 11
+    track.forget()
+    assert all(track.tally(found=False) for _ in range(est.reacquire_after - 1))  # too few to judge
+    span = round(est.pendulum_coast_ms / est.update_period_ms)
+    track.forget()
+    for _ in range(span):
+        track.tally(found=True)
+    # A cable seen in every update of the span survives a gap of just under half the span, not more.
+    assert all(track.tally(found=False) for _ in range(span // 2))
+    assert not track.tally(found=False)
