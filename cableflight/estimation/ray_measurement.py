@@ -58,19 +58,17 @@ class RayMeasurement:
             if not track.confirmed(end):
                 return None, predicted
             track.restart(t_now_us)
-        elif gate is not None:
-            # Found where the track expected it: its ray within one sigma of the gate's prior (GATE_SIGMAS)
-            # across the predicted one. A track on ground texture is led from one chance alignment to
-            # the next anywhere in the gate (18-21 px RMS across on the no-cable development scenes,
-            # 0.6-4 px on the cable's); over blob ground one such track was found in over half its
-            # updates for a second (no-cable seed 7004: 78 % of updates a valid estimate, 18 % so).
-            sigma_px = (gate_px or self.est.gate_px) / GATE_SIGMAS
-            if not track.tally(found=abs(self.detector.across_px(found, gate)) <= sigma_px):
-                self.rejected = True
-                return None, predicted
+        # Tracking, found where the track expected it: its ray within one sigma of the gate's prior
+        # (GATE_SIGMAS) across the predicted one. A track on ground texture is led from one chance
+        # alignment to the next anywhere in the gate (18-21 px RMS across on the no-cable development
+        # scenes, 0.6-4 px on the cable's); over blob ground one such track was found in over half its
+        # updates for a second (no-cable seed 7004: 78 % of updates a valid estimate, 18 % so).
+        elif gate is not None and not track.tally(
+                found=abs(self.detector.across_px(found, gate)) <= gate_px / GATE_SIGMAS):
+            self.rejected = True
+            return None, predicted
         track.last_seen, track.last_seen_us = track.seen(end, found.line, fresh=predicted is None), t_now_us
         # The run ends at the far side of the load's outline: its centre lies a load radius back, and
         # h(u, v) puts it end_offset_m past the cable's end (a ball hung at its top: its radius).
         u, v = track.stepped_back(*found.end_uv, found.line, self.end_offset_m)
         return CableMeasurement(min(found.t_us, t_now_us), u, v, found.support, found.line), predicted
-
