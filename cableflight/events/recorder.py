@@ -103,17 +103,15 @@ class Recorder:
             log.warning("recording_refused", file=str(self.files[-1]) if self.files else None,
                         error=exc.strerror or type(exc).__name__)
         self._refused_at = self._clock()
-        for fh in (self._events_fh, self._attitude_fh):
-            if fh is not None:
-                with contextlib.suppress(OSError):
-                    fh.close()  # its buffer's flush fails again; the descriptor is closed regardless
-        self._events_fh = self._attitude_fh = None
-        self._writer = None
+        self._close_files(refused=True)
 
-    def _close_files(self) -> None:
+    def _close_files(self, refused: bool = False) -> None:
+        """Close the pair; after a refused write its buffer's flush fails again (the descriptor is closed
+        regardless), so then the error is not raised."""
         for fh in (self._events_fh, self._attitude_fh):
             if fh is not None:
-                fh.close()
+                with contextlib.suppress(OSError) if refused else contextlib.nullcontext():
+                    fh.close()
         self._events_fh = self._attitude_fh = None
         self._writer = None
 
