@@ -173,6 +173,14 @@ class Pencil:
         r = math.hypot(du, dv)
         return angle, (-r if self.behind else r)
 
+    def across(self, ray_coord: npt.ArrayLike, uv: tuple[float, float]) -> tuple[FloatArray, float]:
+        """How far (px) rays at these pencil coordinates lie across from the ray through the undistorted
+        pixel uv, measured where uv is along it; and uv's s."""
+        ray_uv, s_uv = self.coordinates(*uv)
+        scale = 1.0 if self.at_infinity else abs(s_uv)
+        out: FloatArray = (np.asarray(ray_coord, dtype=float) - ray_uv) * scale
+        return out, s_uv
+
     def line(self, ray_coord: float) -> CableLine:
         """The image line of this ray (undistorted), oriented towards the load, along() = s."""
         u0, v0 = self.point(ray_coord, 0.0)

@@ -183,11 +183,9 @@ class CableEstimator:
         return estimate
 
     def _drop_track(self) -> None:
-        """The track was on ground, not the cable: what it measured goes, and the pendulum it corrected (the
-        estimate is not valid again until a new track has lasted min_history_ms)."""
-        self.rays.rejected = False  # type: ignore[union-attr]
+        """The track was on ground, not the cable: what it measured goes, and its pendulum (the estimate is
+        not valid again until a new track has lasted min_history_ms)."""
         self.history.clear()
-        self.pendulum.stop()
         self.track.forget()
         self.last_measurement = None
 

@@ -218,10 +218,8 @@ def _allowance(null_cs: FloatArray, lo: npt.NDArray[np.intp], hi: npt.NDArray[np
 def _distance2(pencil: Pencil, shape: tuple[int, int], predicted_uv: tuple[float, float], first: int = 0
                ) -> FloatArray:
     """Per bin (from `first`) and cell, the squared distance (px^2) of its centre from the predicted end."""
-    ray_p, s_p = pencil.coordinates(*predicted_uv)
-    ray = pencil.ray_lo + (first + np.arange(shape[0]) + 0.5) * pencil.step
+    across, s_p = pencil.across(pencil.ray_lo + (first + np.arange(shape[0]) + 0.5) * pencil.step, predicted_uv)
     s = pencil.s_lo + (np.arange(shape[1]) + 0.5) * pencil.cell_px
-    across = (ray - ray_p) * (1.0 if pencil.at_infinity else abs(s_p))
     out: FloatArray = across[:, None] ** 2 + (s[None, :] - s_p) ** 2
     return out
 
@@ -310,13 +308,6 @@ class RayDetector:
             _, gone = self._blocks.popitem(last=False)
             self._block_bytes -= _nbytes(gone)
         return bands
-
-    def across_px(self, found: RayDetection, predicted_uv: tuple[float, float]) -> float:
-        """How far (px, across the rays, at the predicted end) the found ray lies from the predicted one."""
-        pencil = self.pencil
-        ray_f, _ = pencil.coordinates(*found.end_uv)
-        ray_p, s_p = pencil.coordinates(*predicted_uv)
-        return (ray_f - ray_p) * (1.0 if pencil.at_infinity else abs(s_p))
 
     def events_near(self, window: PencilWindow, uv: tuple[float, float]) -> float:
         """All events in the bins about the ray through uv within the gate of it along the ray: what a

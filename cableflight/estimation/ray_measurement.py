@@ -31,11 +31,12 @@ class RayMeasurement:
             est.ray_background_bins, est.ray_noise_sigmas, est.ray_min_sigmas, est.gate_px, est.edge_margin_px,
             est.ray_min_length_px, est.ray_min_support,
         ))
-        self.rejected = False  # the latest update found the track was not on a cable: the estimator drops it
+        self.rejected = False  # this update found the track was not on a cable: the estimator drops it
 
     def measure(self, track: CableTrack, t_now_us: int, R_WB: FloatArray,
                 streaming: bool) -> tuple[CableMeasurement | None, tuple[float, float] | None]:
         """The cable's end on the best ray, or None, and where it was expected."""
+        self.rejected = False
         camera = track.geometry.camera
         predicted, gate_px = track.ray_prediction(t_now_us, R_WB)
         gate: tuple[float, float] | None = None
@@ -64,7 +65,7 @@ class RayMeasurement:
         # scenes, 0.6-4 px on the cable's); over blob ground one such track was found in over half its
         # updates for a second (no-cable seed 7004: 78 % of updates a valid estimate, 18 % so).
         elif gate is not None and not track.tally(
-                found=abs(self.detector.across_px(found, gate)) <= gate_px / GATE_SIGMAS):
+                found=abs(self._across_px(found.end_uv, gate)) <= gate_px / GATE_SIGMAS):
             self.rejected = True
             return None, predicted
         track.last_seen, track.last_seen_us = track.seen(end, found.line, fresh=predicted is None), t_now_us
@@ -72,3 +73,9 @@ class RayMeasurement:
         # h(u, v) puts it end_offset_m past the cable's end (a ball hung at its top: its radius).
         u, v = track.stepped_back(*found.end_uv, found.line, self.end_offset_m)
         return CableMeasurement(min(found.t_us, t_now_us), u, v, found.support, found.line), predicted
+
+    def _across_px(self, end_uv: tuple[float, float], predicted_uv: tuple[float, float]) -> float:
+        """How far (px, at the predicted end) the found end's ray lies across from the predicted one's."""
+        pencil = self.rays.pencil
+        across, _ = pencil.across(pencil.coordinates(*end_uv)[0], predicted_uv)
+        return float(across)

@@ -104,7 +104,9 @@ class CableTrack:
         return len(self.found) < self.est.reacquire_after or 2 * sum(self.found) >= len(self.found)
 
     def forget(self) -> None:
-        """What the track followed was not a cable: the next update acquires afresh."""
+        """What the track followed was not a cable: the next update acquires afresh, and the pendulum it
+        corrected goes with it."""
+        self.pendulum.stop()
         self.last = self.last_seen = self.line = None
         self.last_seen_us = 0
         self.tentative = []
