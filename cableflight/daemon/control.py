@@ -3,12 +3,12 @@ with the cable's tension; its command to the autopilot, its record, and the fenc
 
 The loop steps on each fresh estimate, but no more often than targets may be sent (a solve whose answer
 would be replaced before it goes out is wasted CPU), and at least every 1/min_control_hz. The sender's token
-bucket decides: an estimate whose answer would wait for a token longer than half an update period waits for
-a fresher estimate instead, which usually comes about when the token does; if none has come by the token,
-the step runs on the one there is. Passing it over outright lost the token's slot whenever the next estimate
-came late (85-90 targets a second, not 100); and a step on a token that is nearly there sends at once, as
-the token accrues during the solve. Stepping on a clock of its own instead left solved targets waiting for
-the bucket (2-3 ms median, 8 ms p99).
+bucket decides: an estimate whose answer would wait for a token longer than half an update period is passed
+over, as the next estimate (one update period on) lies nearer the token, and is stepped on instead. Waiting
+for the fresher estimate only until the token, then stepping on the older one, phase-locked into steps on
+estimates 4-7 ms old (to the step p99 6-7 ms, 8-10 % of the targets; outdoor e2e p99 12.4-19.6 ms against
+7.6-18.6 passing over, interleaved, 93-99 targets a second both); stepping on a clock of its own left
+solved targets waiting for the bucket (2-3 ms median, 8 ms p99).
 """
 
 from __future__ import annotations
@@ -78,14 +78,10 @@ class Control:
                 async with asyncio.timeout(period):
                     await fresh.get()
             except TimeoutError:
-                pass  # no fresh estimate: step anyway (the failsafe tiers decide what the cable state is)
+                pass  # no fresh estimate: step anyway (the failsafes' tiers decide what the cable state is)
             else:
-                while (token_in_s := sender.wait_s()) > slack:
-                    try:  # a fresher estimate before the token: take it, and ask again
-                        async with asyncio.timeout(token_in_s):
-                            await fresh.get()
-                    except TimeoutError:
-                        break  # the token is due: step on the estimate there is
+                if sender.wait_s() > slack:
+                    continue  # the next estimate, one update period on, lies nearer the token: step on it
             await self.step()
 
     def _vehicle_state(self) -> FloatArray | None:
