@@ -41,8 +41,7 @@ __all__ = ["EstimatorWorker", "TimedEstimate", "WorkerStats"]
 
 ATTITUDE_QUEUE = 512
 ATTITUDE_HISTORY = 2000  # samples kept: 20 s at 100 Hz, far more than the Bezier's 0.5 s look-back
-IDLE_SLEEP_S = 0.0005
-MAX_IDLE_S = 0.005  # one update period: a camera that paused and resumes is seen within it
+MAX_IDLE_S = 0.005  # the longest wait for events: the heartbeat and the stop flag are seen this often
 # Further behind than this (ten updates: a start-up backlog, a burst, a stall) the worker jumps to the newest
 # update: an estimate of the past is of no use to the controller, and working through the backlog would keep
 # every later estimate late too.
@@ -95,9 +94,10 @@ def _run(config: Config, channels: _Channels, max_backlog_us: int | None, daemon
             if _drain_attitude(channels.attitude, samples):
                 t, r, p, y = (np.array(c) for c in zip(*samples, strict=True))
                 track = AttitudeTrack.from_samples(t, r, p, y)
+            # Nothing to do until the next update's time has come in the events: an event newer than it.
+            ring.wait_newer(-1 if next_update is None else next_update, MAX_IDLE_S)
             new = ring.read() if ring.has_unread() else pending[:0]
             if len(new) == 0:
-                time.sleep(_idle_s(pending, next_update))
                 continue
             pending = concat_events([pending, new]) if len(pending) else new
             if next_update is None:
@@ -122,16 +122,6 @@ def _run(config: Config, channels: _Channels, max_backlog_us: int | None, daemon
                 next_update += period
     finally:
         ring.close()
-
-
-def _idle_s(pending: EventArray, next_update: int | None) -> float:
-    """How long to sleep with nothing new: until the next update's time comes round in the events (a live
-    camera's clock runs with the wall), short of it by a poll, then poll. Polling all the way took 2000
-    wake-ups a second of the worker's core, most of them for nothing."""
-    if next_update is None or len(pending) == 0:
-        return IDLE_SLEEP_S
-    ahead_s = (next_update - int(pending["t"][-1])) / 1e6
-    return min(max(ahead_s - IDLE_SLEEP_S, IDLE_SLEEP_S), MAX_IDLE_S)
 
 
 def _drain_attitude(q: Any, samples: deque[tuple[int, float, float, float]]) -> bool:

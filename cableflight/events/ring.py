@@ -6,6 +6,11 @@ data writes before the counter update on weakly ordered CPUs (the Jetson's ARM c
 falls behind by more than the capacity, the writer overwrites the oldest events and counts them as
 dropped: a burst costs old events, never memory or the writer's time.
 
+A reader that has nothing to do until an event newer than some time t `wait_newer(t)`s: it leaves t in
+the header, and the writer whose batch passes it sends one byte down a pipe the reader sleeps on. The
+estimator wakes once an update (when its time has come in the events), not once a batch, and at once: a
+polling reader (0.5 ms naps) woke 1000 times a second and 0.45 ms late at the median, 2.4 ms at p99.
+
 A process killed while it holds the lock (the estimator, by SIGKILL or the OOM killer) leaves it held for
 good: every wait on it is bounded (LOCK_TIMEOUT_S), a writer that meets a dead lock drops what it was given
 and marks the ring broken, and the owner `renew()`s the lock when it restarts the reader.
@@ -15,6 +20,8 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
+import select
 from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing import shared_memory
@@ -26,7 +33,10 @@ from cableflight.events.types import EVENT_DTYPE, EventArray, concat_events, cop
 
 __all__ = ["EventRing", "RingHandle", "RingLockError", "RingStats"]
 
-_WRITE, _READ, _DROPPED = 0, 1, 2  # int64 counters in the header: events written, read, dropped (all time)
+# int64s in the header: events written, read, dropped (all time); the newest event time written; the time
+# a waiting reader wants an event newer than (NO_WAITER: none is waiting).
+_WRITE, _READ, _DROPPED, _NEWEST_T, _WAKE_AFTER_T = 0, 1, 2, 3, 4
+_NO_WAITER = np.iinfo(np.int64).max
 _HEADER_BYTES = 64
 LOCK_TIMEOUT_S = 0.1  # the lock is held for a few counter updates: this long means its holder is gone
 
@@ -42,6 +52,7 @@ class RingHandle:
     name: str
     capacity: int
     lock: Any
+    wake: Any  # the reading end of the wake-up pipe
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,12 +69,14 @@ class RingStats:
 class EventRing:
     """Create with `EventRing.create(capacity)`; attach in another process with `EventRing.attach(handle)`."""
 
-    def __init__(self, shm: shared_memory.SharedMemory, capacity: int, lock: Any, owner: bool) -> None:
+    def __init__(self, shm: shared_memory.SharedMemory, capacity: int, lock: Any, owner: bool, wake: Any,
+                 wake_writer: Any = None) -> None:
         self._shm, self.capacity, self._lock, self._owner = shm, capacity, lock, owner
+        self._wake, self._wake_writer = wake, wake_writer
         buf = shm.buf
         if buf is None:
             raise ValueError(f"shared memory {shm.name} is closed")
-        self._counters = np.ndarray((3,), dtype=np.int64, buffer=buf[:24])
+        self._counters = np.ndarray((5,), dtype=np.int64, buffer=buf[:40])
         self._events = np.ndarray((capacity,), dtype=EVENT_DTYPE, buffer=buf[_HEADER_BYTES:])
         self.broken = False  # a write met a dead lock: writes drop until renew()
         self._last_stats = RingStats(0, 0, 0)
@@ -74,17 +87,21 @@ class EventRing:
             raise ValueError(f"ring capacity must be positive, got {capacity}")
         size = _HEADER_BYTES + capacity * EVENT_DTYPE.itemsize
         shm = shared_memory.SharedMemory(create=True, size=size)
-        ring = cls(shm, capacity, mp.get_context("spawn").Lock(), owner=True)
+        wake, wake_writer = mp.get_context("spawn").Pipe(duplex=False)
+        os.set_blocking(wake_writer.fileno(), False)  # a full pipe has wake-ups enough: the writer never waits
+        ring = cls(shm, capacity, mp.get_context("spawn").Lock(), owner=True, wake=wake, wake_writer=wake_writer)
         ring._counters[:] = 0
+        ring._counters[_WAKE_AFTER_T] = _NO_WAITER
         return ring
 
     @classmethod
     def attach(cls, handle: RingHandle) -> EventRing:
-        return cls(shared_memory.SharedMemory(name=handle.name), handle.capacity, handle.lock, owner=False)
+        return cls(shared_memory.SharedMemory(name=handle.name), handle.capacity, handle.lock, owner=False,
+                   wake=handle.wake)
 
     @property
     def handle(self) -> RingHandle:
-        return RingHandle(self._shm.name, self.capacity, self._lock)
+        return RingHandle(self._shm.name, self.capacity, self._lock, self._wake)
 
     @contextlib.contextmanager
     def _locked(self) -> Iterator[None]:
@@ -103,13 +120,15 @@ class EventRing:
         self._lock = mp.get_context("spawn").Lock()
         with self._locked():
             self._counters[_READ] = self._counters[_WRITE]
+            self._counters[_WAKE_AFTER_T] = _NO_WAITER
+        self._drain_wake()  # the old reader's unread wake-ups
         self.broken = False
 
     def stats(self) -> RingStats:
         """The counters (the last ones read, if the lock is dead)."""
         try:
             with self._locked():
-                written, read, dropped = (int(v) for v in self._counters)
+                written, read, dropped = (int(v) for v in self._counters[:3])
         except RingLockError:
             return self._last_stats
         self._last_stats = RingStats(written, read, dropped)
@@ -143,8 +162,16 @@ class EventRing:
             self._counters[_READ] = new_read
             self._counters[_DROPPED] += lost
         self._copy_in(start, events)
+        newest = int(events["t"][-1])
         with self._locked():
             self._counters[_WRITE] = start + n
+            self._counters[_NEWEST_T] = newest
+            wake = newest > self._counters[_WAKE_AFTER_T]
+            if wake:
+                self._counters[_WAKE_AFTER_T] = _NO_WAITER  # one wake-up a wait
+        if wake and self._wake_writer is not None:
+            with contextlib.suppress(BlockingIOError, OSError):  # full: the reader has wake-ups waiting
+                os.write(self._wake_writer.fileno(), b"\0")
         return lost
 
     def read(self, max_events: int | None = None) -> EventArray:
@@ -174,6 +201,23 @@ class EventRing:
         reader (the counter may lag a write in progress; `read` takes the lock and is exact)."""
         return bool(self._counters[_WRITE] > self._counters[_READ])
 
+    def wait_newer(self, t_us: int, timeout_s: float) -> bool:
+        """Wait (at most timeout_s) until an event newer than t_us has been written and not read; True if
+        one has. RingLockError if the writer died holding the lock."""
+        with self._locked():
+            if self._counters[_WRITE] > self._counters[_READ] and self._counters[_NEWEST_T] > t_us:
+                return True
+            self._counters[_WAKE_AFTER_T] = t_us
+        readable, _, _ = select.select([self._wake.fileno()], [], [], timeout_s)
+        self._drain_wake()
+        return bool(readable)
+
+    def _drain_wake(self) -> None:
+        fd = self._wake.fileno()
+        while select.select([fd], [], [], 0)[0]:
+            if not os.read(fd, 4096):
+                return  # the writing end is closed
+
     def _copy_out(self, start: int, end: int) -> EventArray:
         n = max(0, end - start)
         i = start % self.capacity
@@ -184,5 +228,8 @@ class EventRing:
         """Detach; the creator also frees the memory."""
         del self._counters, self._events
         self._shm.close()
+        for conn in (self._wake, self._wake_writer):
+            if conn is not None:
+                conn.close()
         if self._owner:
             self._shm.unlink()
