@@ -19,7 +19,7 @@ import osqp
 import scipy.linalg.lapack
 import scipy.sparse
 
-__all__ = ["BoxQpResult", "solve_box_qp"]
+__all__ = ["BoxQpResult", "cholesky", "solve_box_qp"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -32,12 +32,14 @@ class BoxQpResult:
     method: str
 
 
-def solve_box_qp(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, max_iter: int = 15) -> BoxQpResult:
-    """The minimiser of 1/2 x'Hx + g'x on the box [lb, ub] (H symmetric positive definite, lb <= ub)."""
+def solve_box_qp(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, max_iter: int = 15,
+                 factor: FloatArray | None = None) -> BoxQpResult:
+    """The minimiser of 1/2 x'Hx + g'x on the box [lb, ub] (H symmetric positive definite, lb <= ub);
+    `factor`, H's upper Cholesky factor (`cholesky`) when the caller has it already (RTI's preparation)."""
     n = len(g)
     if not math.isfinite(float(H.sum()) + float(g.sum())):
         return BoxQpResult(np.full(n, np.nan), False, 0, "non_finite")
-    unconstrained = _cholesky_solve(H.copy(), -g)
+    unconstrained = _cholesky_solve(H.copy(), -g) if factor is None else _factor_solve(factor, -g)
     if unconstrained is not None and np.all(unconstrained > lb) and np.all(unconstrained < ub):
         # The common case in a control loop at cruise: no bound binds, one Cholesky solve is the answer.
         return BoxQpResult(unconstrained, True, 1, "unconstrained")
@@ -50,7 +52,7 @@ def solve_box_qp(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, m
         if iteration > 1 and np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
             return BoxQpResult(x, True, iteration - 1, "pdas")
         lower, upper = new_lower, new_upper & ~new_lower
-        solved = _solve_free(H, g, lb, ub, lower, upper)
+        solved = unconstrained if not (lower.any() or upper.any()) else _solve_free(H, g, lb, ub, lower, upper)
         if solved is None:
             break
         x = solved
@@ -75,11 +77,23 @@ def _solve_free(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, lo
     return x
 
 
+def cholesky(M: FloatArray) -> FloatArray | None:
+    """M's upper Cholesky factor by LAPACK's potrf directly (scipy's cho_factor wrapper doubled the cost at
+    this size); None when M is not positive definite. M is left as it was."""
+    factor, info = scipy.linalg.lapack.dpotrf(M, lower=0, clean=0)
+    return np.asarray(factor) if info == 0 else None
+
+
 def _cholesky_solve(M: FloatArray, rhs: FloatArray) -> FloatArray | None:
-    """M^-1 rhs by LAPACK's potrf/potrs directly (scipy's cho_factor wrapper doubled the cost at this size);
-    None when M is not positive definite. M is overwritten."""
+    """M^-1 rhs; None when M is not positive definite. M is overwritten."""
     factor, info = scipy.linalg.lapack.dpotrf(M, lower=0, clean=0, overwrite_a=1)
     if info != 0:
+        return None
+    return _factor_solve(factor, rhs)
+
+
+def _factor_solve(factor: FloatArray | None, rhs: FloatArray) -> FloatArray | None:
+    if factor is None:
         return None
     x, info = scipy.linalg.lapack.dpotrs(factor, rhs, lower=0)
     return np.asarray(x) if info == 0 else None

@@ -69,6 +69,11 @@ class ControlLoop:
             status = f"late ({1000 * result.solve_time_s:.1f} ms)" if result.ok and late else result.status
         return ControlOutput(u, "fallback", cable_state, result.solve_time_s, self.failures_in_row, status)
 
+    def prepare(self, tension_N: float, next_step_in_s: float) -> float:
+        """Between steps: the NMPC's preparation for a step next_step_in_s after the last one (RTI's
+        preparation phase, off the path from the measurement to the command). Returns its time, s."""
+        return self.nmpc.prepare(tension_N, next_step_in_s)
+
     def warm_up(self, vehicle: FloatArray, target_m: FloatArray, yaw_rad: float, tension_N: float,
                 iterations: int = 5) -> float:
         """Solve from a cold start a few times, answers unused, so the first streamed solve is warm (a cold

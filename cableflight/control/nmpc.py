@@ -4,7 +4,11 @@
   the shifted previous solution. The cost is quadratic in w, so the Gauss-Newton Hessian is the exact,
   constant cost Hessian; only the dynamics' Jacobians change, evaluated for all stages in one compiled
   call. The states are eliminated (x = Gamma du + free response) and the dense QP in the 4N inputs, whose
-  only constraints are the input boxes, is solved by a warm-started primal-dual active set.
+  only constraints are the input boxes, is solved by a warm-started primal-dual active set. As RTI is
+  meant to run (Diehl's preparation and feedback phases), everything that does not depend on the
+  measured state (linearising, condensing, the QP's Hessian and its factor) can be done by `prepare`
+  between control steps; `solve` then only forms the gradient and solves the QP: the measured state
+  enters the condensed QP linearly (the initial value embedding), so the answer is the same.
 - "rti-hpipm": the same step on the sparse QP, solved by HPIPM (Riccati interior point). Slower through
   CasADi's interface, but it takes state bounds: the back-end for a hard cable-angle bound.
 - "ipopt": the full NLP to convergence by IPOPT, warm-started in primal and dual: the reference.
@@ -24,7 +28,7 @@ import casadi as ca
 import numpy as np
 import numpy.typing as npt
 
-from cableflight.control.boxqp import solve_box_qp
+from cableflight.control.boxqp import cholesky, solve_box_qp
 from cableflight.control.compiled import CompileError, compiled, default_cache_dir
 from cableflight.control.model import IU_YAW, NU, NX
 from cableflight.control.ocp import Ocp, OcpSpec
@@ -58,6 +62,11 @@ class Nmpc(Protocol):
     ocp: Ocp
 
     def solve(self, x_init: FloatArray, x_ref: npt.ArrayLike, tension_N: float, elapsed_s: float) -> NmpcResult: ...
+
+    def prepare(self, tension_N: float, elapsed_s: float) -> float:
+        """Do ahead, for a solve elapsed_s after the last, what does not need its measured state; returns
+        the time it took (s)."""
+        ...
 
     def reset(self) -> None: ...
 
@@ -143,10 +152,9 @@ class CondensedRti:
         self._linearise = _Buffered(_maybe_compiled(self._build_linearise(), self.options), self.ocp)
         N = self.ocp.N
         self._q_sqrt = np.sqrt(np.tile(np.asarray(spec.state_weights), N - 1))
-        self._scaled = np.empty((NX * (N - 1), 1 + NU * N))
+        self._scaled = np.empty((NX * (N - 1), NU * N))
         self._condense = _Condenser(N)
-        self._product = np.empty((1 + NU * N, 1 + NU * N))
-        self._last_P = np.empty((1 + NU * N, NX))
+        self._prepared: _Prepared | None = None
         self._H = np.empty((NU * N, NU * N))
         self._diagonal = np.diag_indices(NU * N)
         self._previous: tuple[FloatArray, FloatArray] | None = None
@@ -176,11 +184,16 @@ class CondensedRti:
         ocp = self.ocp
         refs = ocp.references(x_ref)
         u_ref = ocp.input_reference(refs, tension_N)
-        X, U = self._guess(x_init, refs, tension_N, elapsed_s)
+        prepared, self._prepared = self._prepared, None
+        if prepared is None or not prepared.fits(tension_N, elapsed_s, ocp.spec.dt_s):
+            prepared = self._preparation(*self._guess(x_init, refs, tension_N, elapsed_s), tension_N, elapsed_s)
         ok, status = True, "ok"
-        for _ in range(self.options.sqp_iterations):
+        X, U = prepared.X, prepared.U
+        for iteration in range(self.options.sqp_iterations):
             with np.errstate(all="ignore"):  # a diverging linearisation is reported below, not warned about
-                step = self._sqp_step(X, U, x_init, refs, u_ref, tension_N)
+                if iteration:  # more SQP steps: each linearised at the last
+                    prepared = self._preparation(X, U, tension_N, elapsed_s)
+                step = self._feedback(prepared, x_init, refs, u_ref, tension_N)
             if step is None:
                 ok, status = False, "qp_failed"
                 break
@@ -190,6 +203,18 @@ class CondensedRti:
         self._previous = (X, U) if result.ok else None
         return result
 
+    def prepare(self, tension_N: float, elapsed_s: float) -> float:
+        """The preparation phase for a solve elapsed_s after the last: linearised at the last solution shifted
+        by elapsed_s, condensed, the Hessian factorised. Nothing to do before a first solve (its guess
+        comes from the measured state), or after a failed one."""
+        started = time.perf_counter()
+        self._prepared = None
+        if self._previous is not None:
+            X, U = self.ocp.shift_trajectory(*self._previous, elapsed_s / self.ocp.spec.dt_s)
+            with np.errstate(all="ignore"):
+                self._prepared = self._preparation(X, U, tension_N, elapsed_s)
+        return time.perf_counter() - started
+
     def _guess(self, x_init: FloatArray, refs: FloatArray, tension_N: float,
                elapsed_s: float) -> tuple[FloatArray, FloatArray]:
         if self._previous is None:
@@ -197,46 +222,71 @@ class CondensedRti:
             return w[self.ocp.x_index], w[self.ocp.u_index]
         return self.ocp.shift_trajectory(*self._previous, elapsed_s / self.ocp.spec.dt_s)
 
-    def _sqp_step(self, X: FloatArray, U: FloatArray, x_init: FloatArray, refs: FloatArray, u_ref: FloatArray,
-                  tension_N: float) -> tuple[FloatArray, FloatArray] | None:
-        N = self.ocp.N
-        F, A, B = self._linearise(X[:N], U, tension_N)
-        response = self._condense(A, B, F - X[1:], x_init - X[0])
-        # Column 0 becomes the state error along the free response, x_k + dx_k(du = 0) - x_ref,k: then one
-        # product below gives the Hessian and the stage gradient together.
-        response[:, :, 0] += X - refs
-        H, g = self._dense_qp(response, U - u_ref)
-        du = U.ravel()
-        # The yaw entries of the input box follow each solve's references; the others never change.
-        self._u_min[IU_YAW::NU], self._u_max[IU_YAW::NU] = self.ocp.yaw_input_band(refs, tension_N)
-        qp = solve_box_qp(H, g, self._u_min - du, self._u_max - du)
-        if not qp.ok:
-            return None
-        return refs + response[:, :, 0] + response[:, :, 1:] @ qp.x, U + qp.x.reshape(N, NU)
+    def _preparation(self, X: FloatArray, U: FloatArray, tension_N: float, elapsed_s: float) -> _Prepared:
+        """Linearise at (X, U), condense, and form what of the dense QP does not depend on x_init or the
+        references: H = Gamma' Qbar Gamma + Rbar with its Cholesky factor, and the maps from the state error
+        to the gradient.
 
-    def _dense_qp(self, response: FloatArray, input_err: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """H = Gamma' Qbar Gamma + Rbar and g = Gamma' Qbar e + Rbar f, with e (column 0 of `response`) the
-        state error along the free response; stage 0 is pinned, so skipped.
-
-        One product of the weighted [e, Gamma] with itself gives Gamma'QGamma and Gamma'Qe together; it
-        dominates the step (247 x 81 x 81 at N = 20). dsyrk's upper triangle plus the symmetrising copy
-        measured no faster. Persistent buffers: reusing memory still in cache beat fresh arrays by ~20 %
-        when the step runs between other work (the daemon's case).
+        dx_k = free_k + Phi_k dx_0 + Gamma_k du: one product of the weighted Gamma with itself gives the
+        Hessian (it dominates: 247 x 80 x 80 at N = 20; dsyrk's upper triangle plus the symmetrising copy
+        measured no faster). Persistent buffers for the big products: memory still in cache beat fresh
+        arrays by ~20 % when the step runs between other work (the daemon's case).
         """
         N, P = self.ocp.N, self.ocp.P
+        F, A, B = self._linearise(X[:N], U, tension_N)
+        response = self._condense(A, B, F - X[1:])
+        gamma = response[:, :, 1 + NX:]
         weighted = self._scaled
-        np.multiply(response[1:N], self._q_sqrt.reshape(N - 1, NX, 1), out=weighted.reshape(N - 1, NX, -1))
-        product = np.matmul(weighted.T, weighted, out=self._product)
-        last = response[N]
-        last_P = np.matmul(last.T, P, out=self._last_P)
-        H = np.matmul(last_P[1:], last[:, 1:], out=self._H)
-        H += product[1:, 1:]
+        np.multiply(gamma[1:N], self._q_sqrt.reshape(N - 1, NX, 1), out=weighted.reshape(N - 1, NX, -1))
+        H = np.matmul(weighted.T, weighted, out=self._H)
+        last_P = gamma[N].T @ P
+        H += last_P @ gamma[N]
         H[self._diagonal] += self._r_diag
-        g = product[1:, 0] + last_P[1:, :] @ last[:, 0] + self._r_diag * input_err.ravel()
-        return H, g
+        return _Prepared(X, U, tension_N, elapsed_s, X + response[:, :, 0], response[:, :, 1 : 1 + NX], gamma, H,
+                         cholesky(H), weighted, last_P)
+
+    def _feedback(self, prep: _Prepared, x_init: FloatArray, refs: FloatArray, u_ref: FloatArray,
+                  tension_N: float) -> tuple[FloatArray, FloatArray] | None:
+        """The feedback phase: the state error along the free response from x_init, the gradient, the QP."""
+        N = self.ocp.N
+        error = prep.free + prep.initial @ (x_init - prep.X[0]) - refs
+        g = (prep.weighted.T @ (self._q_sqrt * error[1:N].ravel()) + prep.last_P @ error[N]
+             + self._r_diag * (prep.U - u_ref).ravel())
+        du = prep.U.ravel()
+        # The yaw entries of the input box follow each solve's references; the others never change.
+        self._u_min[IU_YAW::NU], self._u_max[IU_YAW::NU] = self.ocp.yaw_input_band(refs, tension_N)
+        qp = solve_box_qp(prep.H, g, self._u_min - du, self._u_max - du, factor=prep.factor)
+        if not qp.ok:
+            return None
+        return refs + error + prep.gamma @ qp.x, prep.U + qp.x.reshape(N, NU)
 
     def reset(self) -> None:
         self._previous = None
+        self._prepared = None
+
+
+@dataclass(frozen=True, slots=True)
+class _Prepared:
+    """An RTI preparation: the linearisation point, and the condensed QP but for x_init and the references.
+    Its arrays are views into the back-end's buffers, valid until its next preparation."""
+
+    X: FloatArray  # states (N+1, 13) and inputs (N, 4) linearised at
+    U: FloatArray
+    tension_N: float
+    elapsed_s: float  # the shift it was prepared for
+    free: FloatArray  # X_k plus the free response from dx_0 = 0 (N+1, 13)
+    initial: FloatArray  # Phi_k, the response to dx_0 (N+1, 13, 13)
+    gamma: FloatArray  # the response to du (N+1, 13, 4N)
+    H: FloatArray
+    factor: FloatArray | None  # H's upper Cholesky factor (None: H is not positive definite)
+    weighted: FloatArray  # sqrt(Qbar) Gamma over stages 1..N-1 (13 (N-1), 4N; stage 0 is pinned)
+    last_P: FloatArray  # (4N, 13): Gamma_N' P, the gradient from the terminal error
+
+    def fits(self, tension_N: float, elapsed_s: float, dt_s: float) -> bool:
+        """A solve may use it if it comes within a quarter interval of the time prepared for (the shift
+        is then the same guess to within that), at the same tension."""
+        return (abs(elapsed_s - self.elapsed_s) <= 0.25 * dt_s
+                and abs(tension_N - self.tension_N) <= 1e-3 * max(abs(self.tension_N), 1.0))
 
 
 class _Buffered:
@@ -272,32 +322,34 @@ class _Buffered:
 
 
 class _Condenser:
-    """The states eliminated from dx_{k+1} = A_k dx_k + B_k du_k + gap_k: dx_k = R_k [1; du].
+    """The states eliminated from dx_{k+1} = A_k dx_k + B_k du_k + gap_k: dx_k = R_k [1; dx_0; du].
 
-    R_k (13, 1+4N): column 0 is the free response (du = 0), the rest is Gamma_k. The gap rides in an
-    augmented 14th state that is always 1 in column 0, so each stage is one product over the columns
-    that can be non-zero (stage k depends only on the inputs before k); all B_k blocks are placed in one
-    scatter, and entries never written stay zero from call to call.
+    R_k (13, 1+13+4N): column 0 is the free response (dx_0 = 0, du = 0), the next 13 Phi_k (the response
+    to dx_0), the rest Gamma_k. Kept apart, dx_0 can come after the condensing (RTI's feedback phase). The
+    gap rides in an augmented 14th state that is always 1 in column 0, so each stage is one product over the
+    columns that can be non-zero (stage k depends only on the inputs before k); all B_k blocks are placed in
+    one scatter, and entries never written stay zero from call to call.
     """
 
     def __init__(self, N: int) -> None:
         self.N = N
         self._aug = np.zeros((N, NX + 1, NX + 1))
         self._aug[:, NX, NX] = 1.0
-        self._out = np.zeros((N + 1, NX + 1, 1 + NU * N))
+        self._out = np.zeros((N + 1, NX + 1, 1 + NX + NU * N))
         self._out[:, NX, 0] = 1.0
+        self._out[0, :NX, 1 : 1 + NX] = np.eye(NX)
         k = np.arange(N)
-        self._b_index = (k[:, None, None] + 1, np.arange(NX)[None, :, None], 1 + NU * k[:, None, None] + np.arange(NU))
+        self._b_index = (k[:, None, None] + 1, np.arange(NX)[None, :, None],
+                         1 + NX + NU * k[:, None, None] + np.arange(NU))
 
-    def __call__(self, A: FloatArray, B: FloatArray, gaps: FloatArray, dx0: FloatArray) -> FloatArray:
-        """R_k for k = 0..N, shape (N+1, 13, 1+4N), a view valid until the next call."""
+    def __call__(self, A: FloatArray, B: FloatArray, gaps: FloatArray) -> FloatArray:
+        """R_k for k = 0..N, shape (N+1, 13, 1+13+4N), a view valid until the next call."""
         aug, out = self._aug, self._out
         aug[:, :NX, :NX] = A
         aug[:, :NX, NX] = gaps
-        out[0, :NX, 0] = dx0
         out[self._b_index] = B
         for k in range(self.N):
-            cols = 1 + NU * k
+            cols = 1 + NX + NU * k
             np.matmul(aug[k], out[k, :, :cols], out=out[k + 1, :, :cols])
         return out[:, :NX, :]
 
@@ -368,6 +420,11 @@ class HpipmRti:
         self._warm.w = w if result.ok else None
         return result
 
+    def prepare(self, tension_N: float, elapsed_s: float) -> float:
+        """Nothing can be done ahead here: CasADi's HPIPM interface takes the whole QP, x_init in its
+        bounds, and factorises inside the solve. The solve does all of it."""
+        return 0.0
+
     def reset(self) -> None:
         self._warm.w = None
 
@@ -414,6 +471,10 @@ class IpoptNmpc:
         else:
             self.reset()
         return result
+
+    def prepare(self, tension_N: float, elapsed_s: float) -> float:
+        """Nothing to do ahead: IPOPT iterates on the whole NLP, from the measured state."""
+        return 0.0
 
     def reset(self) -> None:
         self._warm.w = None

@@ -57,6 +57,7 @@ class Control:
         self.predicted_load_in_fence = True
         self.warm_up_pending = True  # no warm start from a flight that is over: a fresh one first
         self._step_times = (math.nan, math.nan, math.nan)  # the last step's estimate collected, start, end
+        self._prepare_s = math.nan  # the last preparation's time, recorded with the step that uses it
         flight.ap.sender.on_sent = self._on_sent
 
     def begin(self) -> None:
@@ -119,11 +120,16 @@ class Control:
         roll, pitch, yaw_target, climb = (float(v) for v in out.u)
         self.flight.ap.stream(AttitudeTarget(roll, pitch, yaw_target, climb, source_event_s=newest_event_s))
         self._after_step(x, out, mode, target, tension)
+        # The target is out: the next step's preparation now, off the path from the next estimate to its
+        # command (the step then only solves the QP), for a step one send interval on.
+        self._prepare_s = await asyncio.to_thread(self.loop.prepare, tension[0],
+                                                  self.flight.ap.sender.min_interval_s)
 
     def _after_step(self, x: FloatArray, out: ControlOutput, mode: Action, steer: FloatArray,
                     tension: tuple[float, str]) -> None:
         self.flight.log.write("command", u=out.u, source=out.source, status=out.status, mode=mode.value,
-                              solve_ms=1000 * out.solve_time_s, cable_used=out.cable_used,
+                              solve_ms=1000 * out.solve_time_s, prepare_ms=1000 * self._prepare_s,
+                              cable_used=out.cable_used,
                               failures=out.failures_in_row, target=self.route.target_m, steer=steer,
                               tension_N=tension[0], tension_from=tension[1])
         self.predicted_load_in_fence = self._load_in_fence(out.predicted_states)

@@ -75,6 +75,37 @@ def test_one_rti_step_from_a_warm_start_is_close_to_converged(spec: OcpSpec, int
     np.testing.assert_allclose(result.u, reference.u, atol=1e-4)
 
 
+def test_a_prepared_rti_step_answers_exactly_as_an_unprepared_one(spec: OcpSpec, interpreted: SolverOptions) -> None:
+    # The preparation phase does ahead all that does not depend on the measured state; the measured state
+    # enters the condensed QP linearly, so the answer is the same step, whether prepared or not, and with
+    # bounds binding (a 5 m step saturates the tilt) as well as without.
+    prepared, inline = CondensedRti(spec, interpreted), CondensedRti(spec, interpreted)
+    prepared.prepare(LOAD_TENSION_N, 0.01)  # no solution yet: nothing to prepare from
+    saturated = 0
+    for k in range(12):
+        x = swing_state(phi_deg=4.0 * np.sin(k / 3), theta_deg=6.0 * np.cos(k / 4))
+        x[0] = 0.1 * k  # the vehicle moves between steps: x_init is not what the preparation assumed
+        a = prepared.solve(x, REF, LOAD_TENSION_N, 0.01)
+        b = inline.solve(x, REF, LOAD_TENSION_N, 0.01)
+        assert a.ok and b.ok
+        np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-9)
+        np.testing.assert_allclose(a.states, b.states, atol=1e-9)
+        saturated += bool(np.any(np.isclose(np.abs(a.inputs[:, :2]), spec.input_max[:2])))
+        prepared.prepare(LOAD_TENSION_N, 0.01)
+    assert saturated  # the active-set path was exercised too
+
+
+def test_a_preparation_for_another_time_or_tension_is_not_used(spec: OcpSpec, interpreted: SolverOptions) -> None:
+    x = swing_state(theta_deg=5.0)
+    prepared, inline = CondensedRti(spec, interpreted), CondensedRti(spec, interpreted)
+    for rti in (prepared, inline):
+        rti.solve(x, REF, LOAD_TENSION_N, 0.0)
+    prepared.prepare(LOAD_TENSION_N, 0.01)  # for a step 10 ms on; it comes 60 ms on at a new tension
+    a = prepared.solve(x, REF, 1.1 * LOAD_TENSION_N, 0.06)
+    b = inline.solve(x, REF, 1.1 * LOAD_TENSION_N, 0.06)
+    np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-9)
+
+
 def test_the_cable_bound_holds_over_the_horizon(spec: OcpSpec, interpreted: SolverOptions) -> None:
     bounded = replace(spec, max_cable_angle_rad=np.radians(12.0))
     x = swing_state(theta_deg=8.0)

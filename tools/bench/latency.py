@@ -143,7 +143,8 @@ def _vehicle(config_file: Path, port: int) -> Iterator[subprocess.Popen[bytes]]:
 
 def standalone_step_ms(config: Config, steps: int = 300, period_s: float = 0.01) -> np.ndarray:
     """The daemon's NMPC stepped alone here every period_s, from hover 40 m short of its waypoint with a small
-    swing, as the control loop calls it: each solve's time, ms (the first 50, warming up, left out)."""
+    swing, as the control loop calls it (the step, then the next step's preparation): each step's time, ms
+    (the first 50, warming up, left out)."""
     loop = ControlLoop(make_nmpc(config.nmpc.backend, spec_from_config(config)), math.inf)
     rng = np.random.default_rng(0)
     vehicle, target = np.array([0.0, 0.0, 2.0, 0, 0, 0, 0, 0, 0]), np.array([40.0, 0.0, 2.0])
@@ -154,6 +155,7 @@ def standalone_step_ms(config: Config, steps: int = 300, period_s: float = 0.01)
         started = time.perf_counter()
         loop.step(period_s * i, vehicle, cable, Action.CONTROL_NORMAL, target, 0.0, tension)
         times.append(1000 * (time.perf_counter() - started))
+        loop.prepare(tension, period_s)  # as the daemon does once its target is out: not part of the step
         time.sleep(max(0.0, period_s - (time.perf_counter() - started)))
     return np.array(times[50:])
 
