@@ -15,10 +15,14 @@ leg. Once the daemon streams, every target sent is timed against the host arriva
 estimate it used (the daemon's own "sent" records). CPU is the daemon's process plus its estimator worker,
 over the same window, in cores. Both scenes run in one invocation so their ratio is taken under the same load.
 Just before each scene the same NMPC is built in this process and stepped alone at the control loop's
-100 Hz (`standalone`): the daemon's step (its "step" stage: the solve in its thread, and the hand-over back
-to the event loop) is printed against it as a ratio, which holds across these machines' 2-3x day-to-day
-changes where milliseconds do not. At 100 Hz, not back to back: on these machines a solve after 8 ms idle
-takes about 1.9x one straight after another (cold caches), and the daemon's solves come 10 ms apart.
+100 Hz (`standalone`), as the daemon steps it (in a thread from an event loop, the preparation after): the
+daemon's step (its "step" stage: the solve in its thread, and the hand-over back to the event loop) is
+printed against it as a ratio, which holds across these machines' 2-3x day-to-day changes where
+milliseconds do not. The hand-over is timed on both sides: since the step is RTI's feedback phase alone
+(0.2-0.5 ms), the thread hop (0.1-0.3 ms here) is no longer lost in it, and the ratio is to tell what the
+daemon's other work costs the step (the GIL, the cores), not what a thread costs. At 100 Hz, not back to
+back: on these machines a solve after 8 ms idle takes about 1.9x one straight after another (cold caches),
+and the daemon's solves come 10 ms apart.
 """
 
 from __future__ import annotations
@@ -143,21 +147,28 @@ def _vehicle(config_file: Path, port: int) -> Iterator[subprocess.Popen[bytes]]:
 
 def standalone_step_ms(config: Config, steps: int = 300, period_s: float = 0.01) -> np.ndarray:
     """The daemon's NMPC stepped alone here every period_s, from hover 40 m short of its waypoint with a small
-    swing, as the control loop calls it (the step, then the next step's preparation): each step's time, ms
-    (the first 50, warming up, left out)."""
+    swing, as the control loop calls it: from an event loop, in a thread (asyncio.to_thread), then the next
+    step's preparation in the thread (untimed, as in the daemon once its target is out). Each step's time,
+    thread hop and back included, ms (the first 50, warming up, left out)."""
     loop = ControlLoop(make_nmpc(config.nmpc.backend, spec_from_config(config)), math.inf)
     rng = np.random.default_rng(0)
     vehicle, target = np.array([0.0, 0.0, 2.0, 0, 0, 0, 0, 0, 0]), np.array([40.0, 0.0, 2.0])
     tension = config.cable.load_mass_kg * 9.80665
-    times = []
-    for i in range(steps + 50):
-        cable = np.radians([3.0 * math.sin(i / 20), 3.0 * math.cos(i / 20), 0.0, 0.0]) + 1e-3 * rng.standard_normal(4)
-        started = time.perf_counter()
-        loop.step(period_s * i, vehicle, cable, Action.CONTROL_NORMAL, target, 0.0, tension)
-        times.append(1000 * (time.perf_counter() - started))
-        loop.prepare(tension, period_s)  # as the daemon does once its target is out: not part of the step
-        time.sleep(max(0.0, period_s - (time.perf_counter() - started)))
-    return np.array(times[50:])
+
+    async def run() -> list[float]:
+        times = []
+        for i in range(steps + 50):
+            swing = np.radians([3.0 * math.sin(i / 20), 3.0 * math.cos(i / 20), 0.0, 0.0])
+            cable = swing + 1e-3 * rng.standard_normal(4)
+            started = time.perf_counter()
+            await asyncio.to_thread(loop.step, period_s * i, vehicle, cable, Action.CONTROL_NORMAL, target, 0.0,
+                                    tension)
+            times.append(1000 * (time.perf_counter() - started))
+            await asyncio.to_thread(loop.prepare, tension, period_s)
+            await asyncio.sleep(max(0.0, period_s - (time.perf_counter() - started)))
+        return times
+
+    return np.array(asyncio.run(run())[50:])
 
 
 async def until_streaming(daemon: Daemon, timeout_s: float) -> None:
