@@ -181,6 +181,10 @@ class EstimatorWorker:
     def alive(self) -> bool:
         return self._process is not None and self._process.is_alive()
 
+    @property
+    def pid(self) -> int | None:
+        return None if self._process is None else self._process.pid
+
     def write_events(self, events: EventArray) -> int:
         """Hand events over (never blocks); returns how many old ones a full ring dropped."""
         return self.ring.write(events)

@@ -148,6 +148,10 @@ class SimCameraProcess:
         return self._process is not None and self._process.is_alive()
 
     @property
+    def pid(self) -> int | None:
+        return None if self._process is None else self._process.pid
+
+    @property
     def frames(self) -> int:
         return 0 if self._counters is None else int(self._counters[_FRAMES])
 

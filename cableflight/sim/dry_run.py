@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import socket
 import subprocess
 import sys
@@ -36,6 +37,7 @@ from cableflight.mission.plan import (
 )
 from cableflight.mission.states import FlightState
 from cableflight.report import write_report
+from cableflight.runtime.cpu import process_cpu_s
 from cableflight.sim.plant import Plant, PlantState, plant_params_from_config
 from cableflight.sim.recording import config_toml
 from cableflight.sim.scenes import make_scene
@@ -163,27 +165,61 @@ class DryRun:
         sitl = start_sitl(self.port, self.mission.home, self.out / "config.toml", self.out / "sitl.log",
                           self.sitl_args)
         try:
-            daemon = asyncio.run(self._fly())
+            daemon, cpu = asyncio.run(self._fly(sitl.pid))
         finally:
             stop_process(sitl)
         # This flight's files only: a directory used before holds earlier flights' logs too, and a report
         # over all of them added their waypoints and mixed their errors into this one's.
         summary = write_report(daemon.flightlog.files, self.out / "report")
         summary["final_state"] = daemon.state.value
+        summary["cpu_cores"] = cpu
+        (self.out / "report" / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         return summary
 
-    async def _fly(self) -> Daemon:
-        """Fly the mission; the daemon once it has stopped (its state and its flight log's files)."""
+    async def _fly(self, vehicle_pid: int) -> tuple[Daemon, dict[str, float | None]]:
+        """Fly the mission; the daemon once it has stopped (its state and its flight log's files), and the
+        cores each part used while the mission was flown (ACTIVE to its end)."""
         daemon = Daemon(self.config, self.mission, connect=f"tcp:127.0.0.1:{self.port}", auto_start=True,
                         state_dir=self.out, operator_socket=self.out / "operator.sock")
+        first: tuple[float, dict[str, float | None]] | None = None
+        last = first
         async with asyncio.TaskGroup() as tg:
             tg.create_task(daemon.run(), name="daemon")
             try:
                 async with asyncio.timeout(self.timeout_s):
                     while daemon.state not in END_STATES:
                         await asyncio.sleep(0.1)
+                        if daemon.state is FlightState.ACTIVE:
+                            last = (time.monotonic(), _cpu_by_part(daemon, vehicle_pid))
+                            first = first or last
             except TimeoutError:
                 log.error("sim_timeout", state=daemon.state.value, timeout_s=self.timeout_s)
             finally:
                 daemon.stop()
-        return daemon
+        return daemon, _cores(first, last)
+
+
+def _cpu_by_part(daemon: Daemon, vehicle_pid: int) -> dict[str, float | None]:
+    """CPU seconds so far: the daemon (its process, and its estimator worker) and the simulator (the
+    rendering camera's process, the simulated vehicle's)."""
+    camera = getattr(daemon.source, "camera", None)
+    return {"daemon": time.process_time(), "estimator": process_cpu_s(daemon.worker.pid),
+            "sim_camera": process_cpu_s(camera.pid if camera is not None else None),
+            "sim_vehicle": process_cpu_s(vehicle_pid)}
+
+
+def _cores(first: tuple[float, dict[str, float | None]] | None,
+           last: tuple[float, dict[str, float | None]] | None) -> dict[str, float | None]:
+    """Each part's CPU over the mission flown, in cores (None where it was not readable); with the
+    totals of the daemon and of the simulator."""
+    if first is None or last is None or last[0] <= first[0]:
+        return {}
+    span = last[0] - first[0]
+    out: dict[str, float | None] = {}
+    for part, end in last[1].items():
+        start = first[1][part]
+        out[part] = None if start is None or end is None else round((end - start) / span, 3)
+    for total, parts in (("daemon_total", ("daemon", "estimator")), ("sim_total", ("sim_camera", "sim_vehicle"))):
+        values = [out[p] for p in parts]
+        out[total] = None if any(v is None for v in values) else round(sum(v for v in values if v is not None), 3)
+    return out

@@ -6,6 +6,10 @@ more than the pixel's ON or OFF threshold, it emits one event per threshold cros
 linear interpolation between the two renders crosses each level. Crossings closer than the refractory
 period to the pixel's previous event are lost and the reference stays at the last emitted level, so the
 pixel fires later if the change persists, as a real pixel whose reset is held does.
+
+`step_pixels` steps only the pixels a caller knows may have changed (a live camera over plain ground: where
+the cable is and was), and those still behind their level (`lagging`); every other pixel's image and
+reference are as they were, so it would emit nothing, and the events are the same as a whole step's.
 """
 
 from __future__ import annotations
@@ -49,6 +53,9 @@ class DvsSensor:
         self._prev: FloatArray | None = None
         self._last_us = np.full(n, -(10**12), dtype=np.int64)
         self._t_prev_us = 0
+        # Pixels whose reference is still a threshold or more from the image (crossings lost to the
+        # refractory period): they fire in a later step even if the image holds still.
+        self.lagging: npt.NDArray[np.intp] = np.empty(0, dtype=np.intp)
 
     def reset(self, log_image: FloatArray, t_us: int) -> None:
         """Start from a first image: every pixel's reference is its current level."""
@@ -61,23 +68,43 @@ class DvsSensor:
         if self._ref is None or self._prev is None:
             raise RuntimeError("DvsSensor.step() before reset()")
         cur = log_image.ravel()
-        signal = self._threshold_events(self._ref, self._prev, cur, t_us)
-        noise = self._noise_events(self._t_prev_us, t_us)
+        signal = self._threshold_events(self._ref, self._prev, cur, t_us, None)
         self._prev = cur.copy()
+        return self._with_noise(signal, t_us)
+
+    def step_pixels(self, log_values: FloatArray, pixels: npt.NDArray[np.intp], t_us: int) -> EventArray:
+        """As `step`, for a render whose other pixels are as they were in the last one: log_values at the
+        flat indices `pixels` (unique, and holding `lagging`)."""
+        if self._ref is None or self._prev is None:
+            raise RuntimeError("DvsSensor.step_pixels() before reset()")
+        ref, prev = self._ref[pixels], self._prev[pixels]
+        signal = self._threshold_events(ref, prev, log_values, t_us, pixels)
+        self._ref[pixels] = ref
+        self._prev[pixels] = log_values
+        return self._with_noise(signal, t_us)
+
+    def _with_noise(self, signal: EventArray, t_us: int) -> EventArray:
+        noise = self._noise_events(self._t_prev_us, t_us)
         self._t_prev_us = t_us
         events = np.concatenate([signal, noise])
         return events[np.argsort(events["t"], kind="stable")]
 
-    def _threshold_events(self, ref: FloatArray, prev: FloatArray, cur: FloatArray, t_us: int) -> EventArray:
-        """Threshold crossings since the previous render; updates `ref` in place."""
+    def _threshold_events(self, ref: FloatArray, prev: FloatArray, cur: FloatArray, t_us: int,
+                          pixels: npt.NDArray[np.intp] | None) -> EventArray:
+        """Threshold crossings since the previous render of these pixels (flat indices `pixels`, None: all
+        of them); updates `ref` (theirs) in place, and `lagging`."""
+        c_on = self._c_on if pixels is None else self._c_on[pixels]
+        c_off = self._c_off if pixels is None else self._c_off[pixels]
         delta = cur - ref
-        on = delta >= self._c_on
-        off = -delta >= self._c_off
+        on = delta >= c_on
+        off = -delta >= c_off
         pix = np.flatnonzero(on | off)
         if pix.size == 0:
+            self.lagging = np.empty(0, dtype=np.intp)
             return np.empty(0, dtype=EVENT_DTYPE)
+        flat = pix if pixels is None else pixels[pix]  # the sensor's own indices of the crossing pixels
         sign = np.where(on[pix], 1.0, -1.0)
-        c = np.where(on[pix], self._c_on[pix], self._c_off[pix])
+        c = np.where(on[pix], c_on[pix], c_off[pix])
         count = np.floor(np.abs(delta[pix]) / c).astype(np.int64)
         # Crossing k (1-based) is at level ref + sign * k * c; time by linear interpolation in the step.
         rep = np.repeat(np.arange(pix.size), count)
@@ -89,18 +116,20 @@ class DvsSensor:
         dt = t_us - self._t_prev_us
         t = self._t_prev_us + np.ceil(np.clip(frac, 0.0, 1.0) * dt).astype(np.int64)
         t = np.maximum(t, self._t_prev_us + 1)
-        keep = self._refractory_keep(pix, rep, t)
+        keep = self._refractory_keep(flat, rep, t)
         kept_pix_idx = rep[keep]
         # The reference moves to the level of each pixel's last emitted event.
         last_level = np.full(pix.size, np.nan)
         last_level[kept_pix_idx] = level[keep]
         moved = ~np.isnan(last_level)
         ref[pix[moved]] = last_level[moved]
+        behind = cur[pix] - ref[pix]
+        self.lagging = flat[(behind >= c_on[pix]) | (-behind >= c_off[pix])]
         out = np.empty(kept_pix_idx.size, dtype=EVENT_DTYPE)
-        flat = pix[kept_pix_idx]
+        emitted = flat[kept_pix_idx]
         out["t"] = t[keep]
-        out["x"] = flat % self.width
-        out["y"] = flat // self.width
+        out["x"] = emitted % self.width
+        out["y"] = emitted // self.width
         out["p"] = (sign[kept_pix_idx] > 0).astype(np.uint8)
         return out
 

@@ -5,6 +5,11 @@ ray-traced (a plane with a periodic multi-scale texture, so it moves in the imag
 the load (a sphere, drawn as a disc) and the cable (a thin cylinder, drawn as a segment whose width follows
 1/depth, which is affine along the projected segment) are blended in with anti-aliased coverage. Under
 a sun (sunlight.py) the ground is shaded where the vehicle, the cable and the load hide it.
+
+Over a plain ground without a sun, every pixel that sees the ground sees the same: the frame changes only
+where the cable and the load are, and were. `render_still` draws them on a standing canvas and says
+where it drew, so a live camera takes the log and steps its pixels there alone (the full frame, ray-traced,
+logged and thresholded 200 times a second, was most of a core of the dry run's two).
 """
 
 from __future__ import annotations
@@ -18,12 +23,12 @@ import numpy.typing as npt
 from cableflight.estimation.camera import CameraModel
 from cableflight.sim.sunlight import Casters, Sunlight
 
-__all__ = ["CameraPose", "GroundTexture", "SceneRenderer", "noise_field"]
+__all__ = ["LOG_EPS", "CameraPose", "GroundTexture", "SceneRenderer", "noise_field"]
 
 FloatArray = npt.NDArray[np.float64]
 
 _NEAR_M = 0.03  # near clip: parts of the cable closer to the lens than this are out of focus and off-frame
-_LOG_EPS = 1e-3  # dark level added before the log, as a photoreceptor's dark current does
+LOG_EPS = 1e-3  # dark level added before the log, as a photoreceptor's dark current does
 # The vehicle casting its shadow: a sphere about the camera of a 450-650 mm quad's half span.
 VEHICLE_RADIUS_M = 0.3
 
@@ -119,11 +124,17 @@ class SceneRenderer:
         self.vehicle_radius_m = vehicle_radius_m
         xs, ys = np.meshgrid(np.arange(camera.width, dtype=float), np.arange(camera.height, dtype=float))
         ux, uy = camera.undistort(xs, ys)
-        self._rays_C = np.stack(
-            [(ux - camera.cx) / camera.fx, (uy - camera.cy) / camera.fy, np.ones_like(ux)], axis=-1
-        ).reshape(-1, 3)
+        rays = np.stack([(ux - camera.cx) / camera.fx, (uy - camera.cy) / camera.fy, np.ones_like(ux)], axis=-1)
+        self._rays_C = rays.reshape(-1, 3)
+        # A linear function of the rays is largest on the image's border (the undistorted image of the
+        # sensor's rectangle is bounded by the image of its border): whether any ray points up, from these.
+        border = np.zeros(xs.shape, dtype=bool)
+        border[[0, -1], :] = border[:, [0, -1]] = True
+        self._border_rays_C = rays[border]
         self._xs, self._ys = xs, ys
         self._cached: tuple[tuple[float, ...], _Ground] | None = None
+        self._canvas: FloatArray | None = None  # render_still's standing frame: the plain ground
+        self._drawn: list[tuple[slice, slice]] = []  # ... and where it last drew on it
 
     def ground_image(self, pose: CameraPose) -> FloatArray:
         """Linear intensity of the ground (and a bright sky where rays point up), shape (H, W)."""
@@ -150,6 +161,33 @@ class SceneRenderer:
             img = np.where(down, self.ground.sample(gx, gy), 1.0)
         return _Ground(img.reshape(shape), down.reshape(shape), gx[down], gy[down])
 
+    def is_still(self, pose: CameraPose) -> bool:
+        """Whether the ground looks the same from this pose as from any other such: a plain surface with
+        no sun to shade it, seen by every pixel (no sky in the frame)."""
+        if not self.ground.uniform or self.sun is not None:
+            return False
+        return bool(np.max(self._border_rays_C @ pose.R_WC[2]) < -1e-6)
+
+    def render_still(self, pose: CameraPose, pivot_W: FloatArray, n_W: FloatArray, length_m: float,
+                     diameter_m: float, load_radius_m: float) -> tuple[FloatArray, list[tuple[slice, slice]]]:
+        """For a pose `is_still`: the linear intensity of the frame, on a standing canvas that is the plain
+        ground but inside the returned boxes (where the load and the cable were drawn). Valid until the
+        next call, which first wipes those boxes."""
+        if self._canvas is None:
+            self._canvas = np.full((self.camera.height, self.camera.width), self.ground.mean)
+        img = self._canvas
+        for box in self._drawn:
+            img[box] = self.ground.mean
+        end_W = pivot_W + length_m * n_W
+        drawn: list[tuple[slice, slice] | None] = []
+        if load_radius_m > 0:
+            drawn.append(self._draw_disc(img, pose.to_camera(pivot_W + (length_m + load_radius_m) * n_W),
+                                         load_radius_m, self.load_reflectance))
+        drawn.append(self._draw_segment(img, pose.to_camera(pivot_W), pose.to_camera(end_W), diameter_m,
+                                        self.cable_reflectance))
+        self._drawn = [b for b in drawn if b is not None]
+        return img, self._drawn
+
     def render(self, pose: CameraPose, pivot_W: FloatArray, n_W: FloatArray, length_m: float,
                diameter_m: float, load_radius_m: float, with_cable: bool = True) -> FloatArray:
         """Log intensity of the whole frame with the load and cable (or the ground alone), shape (H, W)."""
@@ -167,11 +205,11 @@ class SceneRenderer:
             casters = Casters(tuple(spheres), tuple(segments))
             img[ground.down] *= self.sun.irradiance(ground.x_m, ground.y_m, self.ground_z_m, casters)
         if not with_cable:
-            return np.log(img + _LOG_EPS)
+            return np.log(img + LOG_EPS)
         if load_radius_m > 0:
             self._draw_disc(img, pose.to_camera(load_W), load_radius_m, self.load_reflectance)
         self._draw_segment(img, pose.to_camera(pivot_W), pose.to_camera(end_W), diameter_m, self.cable_reflectance)
-        out: FloatArray = np.log(img + _LOG_EPS)
+        out: FloatArray = np.log(img + LOG_EPS)
         return out
 
     def _box(self, u: FloatArray, v: FloatArray, margin: float) -> tuple[slice, slice] | None:
@@ -182,22 +220,26 @@ class SceneRenderer:
             return None
         return slice(y0, y1 + 1), slice(x0, x1 + 1)
 
-    def _draw_disc(self, img: FloatArray, centre_C: FloatArray, radius_m: float, value: float) -> None:
+    def _draw_disc(self, img: FloatArray, centre_C: FloatArray, radius_m: float, value: float
+                   ) -> tuple[slice, slice] | None:
+        """Blend a disc in; the box drawn in (None: nothing in the frame)."""
         if centre_C[2] <= _NEAR_M + radius_m:
-            return
+            return None
         u, v = self.camera.project(centre_C)
         r_px = self.camera.fx * radius_m / math.sqrt(max(float(centre_C @ centre_C) - radius_m**2, 1e-9))
         box = self._box(np.array([u]), np.array([v]), r_px + 2)
         if box is None:
-            return
+            return None
         dist = np.hypot(self._xs[box] - u, self._ys[box] - v)
         cover = np.clip(r_px - dist + 0.5, 0.0, 1.0)
         img[box] = img[box] * (1 - cover) + value * cover
+        return box
 
     def _draw_segment(self, img: FloatArray, a_C: FloatArray, b_C: FloatArray, diameter_m: float,
-                      value: float) -> None:
+                      value: float) -> tuple[slice, slice] | None:
+        """Blend a segment in; the box drawn in (None: nothing in the frame)."""
         if a_C[2] < _NEAR_M and b_C[2] < _NEAR_M:
-            return
+            return None
         if a_C[2] < _NEAR_M:
             a_C = a_C + (b_C - a_C) * (_NEAR_M - a_C[2]) / (b_C[2] - a_C[2])
         elif b_C[2] < _NEAR_M:
@@ -208,7 +250,7 @@ class SceneRenderer:
         w_max = self.camera.fx * diameter_m * float(inv_z.max())
         box = self._box(u, v, w_max / 2 + 2)
         if box is None:
-            return
+            return None
         px, py = self._xs[box], self._ys[box]
         du, dv = u[1] - u[0], v[1] - v[0]
         seg2 = du * du + dv * dv
@@ -218,3 +260,4 @@ class SceneRenderer:
         # A line thinner than a pixel darkens it in proportion to the area it covers.
         cover = np.minimum(width, 1.0) * np.clip(np.maximum(width, 1.0) / 2 - dist + 0.5, 0.0, 1.0)
         img[box] = img[box] * (1 - cover) + value * cover
+        return box

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from cableflight.flightlog import FlightLog, read_flight_log
 from cableflight.mission.files import write_plan
@@ -38,6 +39,13 @@ def test_the_dry_run_flies_a_short_mission_and_reports_it(tmp_path: Path) -> Non
     # Latency is recorded and scored, but bounded by tools/bench/latency.py, not here: beside one busy core
     # this flight's p99 was 123 ms, alone 40-50.
     assert 0.0 < summary["latency_p50_ms"] <= summary["latency_p99_ms"] and summary["targets_sent"] > 100
+    # What each part of the run cost while the mission was flown: every process was measured, and the
+    # totals are their sums (the daemon here, the estimator, the camera and the vehicle its own processes).
+    cores = summary["cpu_cores"]
+    assert all(cores[part] is not None and 0.0 < cores[part] < 2.5
+               for part in ("daemon", "estimator", "sim_camera", "sim_vehicle")), cores
+    assert cores["daemon_total"] == pytest.approx(cores["daemon"] + cores["estimator"], abs=2e-3)
+    assert cores["sim_total"] == pytest.approx(cores["sim_camera"] + cores["sim_vehicle"], abs=2e-3)
     # The real estimator on the rendered cable. theta_L is its weak axis: where the cable hangs nearly
     # still, tracking it at the Bezier's extrapolation let it drift (6.0 and 7.7 deg RMSE on this hop;
     # held where last seen, 1.9-2.1).

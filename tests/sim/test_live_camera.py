@@ -56,3 +56,31 @@ def test_the_dry_run_camera_renders_the_ground_the_config_names() -> None:
 
     plain, grass = events_over("plain"), events_over("grass")  # plain: the pixels' noise and hot pixels
     assert grass > 5 * plain
+
+
+def test_over_plain_ground_stepping_only_what_changed_gives_the_events_of_whole_frames() -> None:
+    """The dry run's camera renders and steps only the pixels where the cable and load are or were, and
+    those still catching up after the refractory period: the same events as stepping every pixel, while
+    the vehicle tilts and moves and the cable swings; at 5 ms frames, and at 150 us frames, where the cable
+    crosses several thresholds of a pixel within its refractory period and pixels lag."""
+    config = Config()
+
+    def events(whole_frames: bool, step_us: int) -> np.ndarray:
+        camera = camera_for(config, seed=2)
+        if whole_frames:
+            camera.renderer.is_still = lambda pose: False  # type: ignore[method-assign]
+        out = []
+        for k in range(120):
+            a = 0.3 * np.sin(k / 9)
+            n = (np.sin(a), 0.2 * np.sin(k / 13), -1.0)
+            attitude = (0.05 * np.sin(k / 11), 0.06 * np.cos(k / 7), 0.1)
+            out.append(camera.step(step_us * (k + 1), (0.02 * k, 0.0, 4.0), attitude, n))
+            lagged.append(len(camera.sensor.lagging) > 0)
+        return np.concatenate(out)
+
+    for step_us in (5000, 150):
+        lagged: list[bool] = []
+        changed, whole = events(False, step_us), events(True, step_us)
+        assert len(whole) > 1000
+        assert len(changed) == len(whole) and bool(np.all(changed == whole))
+    assert any(lagged)  # the lagging pixels were stepped with the changed ones

@@ -56,6 +56,7 @@ from cableflight.daemon import Daemon  # noqa: E402
 from cableflight.events.formats import read_events, write_events  # noqa: E402
 from cableflight.flightlog import read_flight_log  # noqa: E402
 from cableflight.mission.states import Action, FlightState  # noqa: E402
+from cableflight.runtime.cpu import process_cpu_s  # noqa: E402
 from cableflight.runtime.sources import ReplayFeed  # noqa: E402
 from cableflight.sim.dry_run import (  # noqa: E402
     DEFAULT_HOME,
@@ -67,7 +68,6 @@ from cableflight.sim.dry_run import (  # noqa: E402
 )
 from cableflight.sim.recording import config_toml  # noqa: E402
 
-CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 STAGES = ("to_estimate", "to_step", "step", "to_wire")
 
 
@@ -130,11 +130,6 @@ def _config(recording: Path, state_dir: Path, detector: str | None = None) -> Co
                                    "estimator": scene.estimator, "daemon": daemon})
 
 
-def _cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
-
-
 @contextlib.contextmanager
 def _vehicle(config_file: Path, port: int) -> Iterator[subprocess.Popen[bytes]]:
     gusts = ("--wind", "1.0", "--gust", "0.7")  # as the dry run: a still cable gives no events
@@ -183,12 +178,14 @@ async def until_streaming(daemon: Daemon, timeout_s: float) -> None:
 async def _measure(daemon: Daemon, window_s: float) -> tuple[float, float, float, float, float]:
     """Wait for streaming, then measure over the window (or until the recording ends)."""
     await until_streaming(daemon, 90.0)
-    assert isinstance(daemon.source, ReplayFeed) and daemon.worker._process is not None
-    replay, worker_pid = daemon.source.source, daemon.worker._process.pid
-    t0, cpu0, wcpu0, ev0 = time.monotonic(), time.process_time(), _cpu_s(worker_pid), replay.delivered
+    assert isinstance(daemon.source, ReplayFeed) and daemon.worker.pid is not None
+    replay, worker_pid = daemon.source.source, daemon.worker.pid
+    t0, cpu0, wcpu0, ev0 = time.monotonic(), time.process_time(), process_cpu_s(worker_pid), replay.delivered
     while time.monotonic() - t0 < window_s and not replay.done.is_set():
         await asyncio.sleep(0.05)
-    t1, cpu1, wcpu1, ev1 = time.monotonic(), time.process_time(), _cpu_s(worker_pid), replay.delivered
+    t1, cpu1, wcpu1, ev1 = time.monotonic(), time.process_time(), process_cpu_s(worker_pid), replay.delivered
+    if wcpu0 is None or wcpu1 is None:
+        raise RuntimeError("the estimator worker's CPU time is not readable (/proc)")
     return t0, t1, cpu1 - cpu0, wcpu1 - wcpu0, (ev1 - ev0) / (t1 - t0)
 
 
