@@ -100,11 +100,14 @@ class Control:
         cable = None
         newest_event_s = collected_s = math.nan
         step_s = time.monotonic()
+        mode, yaw = self.mode, self.route.target_yaw
         if view.latest is not None and step_s - view.latest_s <= self.limits.no_swing_feedback_after_s:
             e, collected_s = view.latest.estimate, view.latest_s
             cable = np.array([e.phi_L, e.theta_L, e.phi_L_dot, e.theta_L_dot])
-            newest_event_s = self.intake.arrival_s(view.latest.newest_event_t_us)
-        mode, yaw = self.mode, self.route.target_yaw
+            # The target's latency runs from the events of the estimate it steps on: on the NMPC's own
+            # prediction (a lapse of the estimates) or a hanging cable it steps on none, and is not timed.
+            if mode is Action.CONTROL_NORMAL:
+                newest_event_s = self.intake.arrival_s(view.latest.newest_event_t_us)
         target = self.route.steer(x[:3])
         tension = self.tension.now(self.flight.ap.telemetry.named_values, time.monotonic())
         if self.warm_up_pending:
