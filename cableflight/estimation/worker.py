@@ -11,8 +11,8 @@ writes itself and the daemon's event loop watches, so an estimate wakes the loop
 thread and a reader thread were two wake-ups more, 0.1-0.5 ms each on a busy core). Each estimate is one
 write under PIPE_BUF, which the worker makes only when the pipe has room for it, so it is atomic and never
 blocks; a full pipe or queue drops and counts, so a stalled side never blocks the other. An update at t is
-run once an event newer than t has arrived, so every event up to t is in it, as in the offline
-`estimate_recording`.
+run once the stream is complete through t (an event newer than t has arrived, or the source said so), so
+every event up to t is in it, as in the offline `estimate_recording`.
 """
 
 from __future__ import annotations
@@ -91,25 +91,30 @@ def _run(config: Config, channels: _Channels, max_backlog_us: int | None, daemon
     try:
         while alive() and not channels.stop.is_set():
             channels.counters[_HEARTBEAT_NS] = time.monotonic_ns()
+            # Nothing to do until the stream is complete through the next update's time (or, before the
+            # first update, has anything in it).
+            ring.wait_complete(-1 if next_update is None else next_update, MAX_IDLE_S)
+            # The attitude after the wait, just before the update: drained before it, the update saw the
+            # attitude of one update period earlier (10 % fewer valid estimates in a dry run).
             if _drain_attitude(channels.attitude, samples):
                 t, r, p, y = (np.array(c) for c in zip(*samples, strict=True))
                 track = AttitudeTrack.from_samples(t, r, p, y)
-            # Nothing to do until the next update's time has come in the events: an event newer than it.
-            ring.wait_newer(-1 if next_update is None else next_update, MAX_IDLE_S)
+            complete = ring.complete_through()  # before reading: all it promises has been written
             new = ring.read() if ring.has_unread() else pending[:0]
-            if len(new) == 0:
+            if complete is None or (len(new) == 0 and (next_update is None or complete < next_update)):
                 continue
             pending = concat_events([pending, new]) if len(pending) else new
             if next_update is None:
+                if len(pending) == 0:
+                    continue  # complete through a time, but no events yet: the first update waits for one
                 first = int(pending["t"][0])
                 next_update = first - first % period + period
-            newest = int(pending["t"][-1])
-            if max_backlog_us is not None and newest - next_update > max_backlog_us:
-                next_update = newest - newest % period
+            if max_backlog_us is not None and complete - next_update > max_backlog_us:
+                next_update = complete - complete % period
                 cut = int(np.searchsorted(pending["t"], next_update - window_us))
                 channels.counters[_SKIPPED] += cut
                 pending = pending[cut:]
-            while next_update < newest:
+            while next_update <= complete:
                 cut = int(np.searchsorted(pending["t"], next_update, side="right"))
                 batch, pending = pending[:cut], pending[cut:]
                 estimate = estimator.update(batch, next_update, track)
@@ -185,9 +190,10 @@ class EstimatorWorker:
     def pid(self) -> int | None:
         return None if self._process is None else self._process.pid
 
-    def write_events(self, events: EventArray) -> int:
-        """Hand events over (never blocks); returns how many old ones a full ring dropped."""
-        return self.ring.write(events)
+    def write_events(self, events: EventArray, complete_through_us: int | None = None) -> int:
+        """Hand events over (never blocks), and how far the stream is complete if the source knows
+        (EventRing.write); returns how many old ones a full ring dropped."""
+        return self.ring.write(events, complete_through_us)
 
     def send_attitude(self, t_us: int, roll: float, pitch: float, yaw: float) -> None:
         if self._channels is None:

@@ -1,7 +1,8 @@
 """A recording played back as a live source: paced in real time (or `speed` times faster), from an offset.
 
 Events are delivered in batches every `batch_ms` of recording time, each when its time has come on the
-wall clock, so the daemon and the estimator see a file as they would see the camera. Lateness (the
+wall clock, so the daemon and the estimator see a file as they would see the camera; each says the stream is
+complete up to its edge (an empty one too). Lateness (the
 consumer was slow) is caught up without skipping: what is due goes in one larger batch, and `lag_s` says
 how late the last one was. With `loop` the recording starts over when it ends, its times shifted on by
 its span (and a batch period), so the stream runs on for as long as the consumer does: a soak's load.
@@ -21,7 +22,7 @@ __all__ = ["ReplaySource"]
 
 
 class ReplaySource:
-    def __init__(self, events: EventArray, on_events: Callable[[EventArray], None], speed: float = 1.0,
+    def __init__(self, events: EventArray, on_events: Callable[[EventArray, int], None], speed: float = 1.0,
                  start_offset_s: float = 0.0, batch_ms: float = 1.0, loop: bool = False) -> None:
         if speed <= 0:
             raise ValueError(f"replay speed must be positive, got {speed}")
@@ -57,18 +58,20 @@ class ReplaySource:
                 edge = max(edge, self.start_us + int((time.monotonic() - wall0) * self.speed * 1e6))
                 await asyncio.sleep(0)
             hi = int(np.searchsorted(t, edge - shift))
-            if hi > lo:
-                self._deliver(lo, hi, shift)
-                lo = hi
+            # Every event before the edge is in: say so, events or none; looping, no further than the next
+            # lap's first event (an edge run ahead to catch up can pass where the next lap starts).
+            through = edge - 1 if not self.loop else min(edge, int(t[0]) + shift + lap_us) - 1
+            self._deliver(lo, hi, shift, through)
+            lo = hi
             if lo >= len(t) and self.loop:
                 lo, shift = 0, shift + lap_us
                 self.laps += 1
         self.done.set()
 
-    def _deliver(self, lo: int, hi: int, shift: int) -> None:
+    def _deliver(self, lo: int, hi: int, shift: int, complete_through_us: int) -> None:
         batch = self._events[lo:hi]
-        if shift:
+        if shift and hi > lo:
             batch = batch.copy()
             batch["t"] += shift
-        self._on_events(batch)
+        self._on_events(batch, complete_through_us)
         self.delivered += hi - lo

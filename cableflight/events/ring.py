@@ -6,10 +6,15 @@ data writes before the counter update on weakly ordered CPUs (the Jetson's ARM c
 falls behind by more than the capacity, the writer overwrites the oldest events and counts them as
 dropped: a burst costs old events, never memory or the writer's time.
 
-A reader that has nothing to do until an event newer than some time t `wait_newer(t)`s: it leaves t in
-the header, and the writer whose batch passes it sends one byte down a pipe the reader sleeps on. The
-estimator wakes once an update (when its time has come in the events), not once a batch, and at once: a
-polling reader (0.5 ms naps) woke 1000 times a second and 0.45 ms late at the median, 2.4 ms at p99.
+The ring knows how far its stream is complete: every event up to `complete_through()` has been
+written. An event at t says so for t - 1 (a source delivers in time order); a source that knows more (the
+simulated camera has rendered its frame up to t; a replay has delivered its batch up to the batch's edge)
+says so with its write, events or none. A reader that has nothing to do until the stream is complete
+through some time t `wait_complete(t)`s: it leaves t in the header, and the writer that gets the stream
+there sends one byte down a pipe the reader sleeps on. The estimator wakes once an update (when its time
+has come in the stream), not once a batch, and at once: a polling reader (0.5 ms naps) woke 1000 times a
+second and 0.45 ms late at the median, 2.4 ms at p99; and waiting for the next event after t, not for
+the frame up to t, left the dry run's estimates a whole camera frame (5 ms) late.
 
 A process killed while it holds the lock (the estimator, by SIGKILL or the OOM killer) leaves it held for
 good: every wait on it is bounded (LOCK_TIMEOUT_S), a writer that meets a dead lock drops what it was given
@@ -22,6 +27,7 @@ import contextlib
 import multiprocessing as mp
 import os
 import select
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing import shared_memory
@@ -33,10 +39,11 @@ from cableflight.events.types import EVENT_DTYPE, EventArray, concat_events, cop
 
 __all__ = ["EventRing", "RingHandle", "RingLockError", "RingStats"]
 
-# int64s in the header: events written, read, dropped (all time); the newest event time written; the time
-# a waiting reader wants an event newer than (NO_WAITER: none is waiting).
-_WRITE, _READ, _DROPPED, _NEWEST_T, _WAKE_AFTER_T = 0, 1, 2, 3, 4
+# int64s in the header: events written, read, dropped (all time); the time the stream is complete through;
+# the time a waiting reader wants it complete through (NO_WAITER: none is waiting).
+_WRITE, _READ, _DROPPED, _COMPLETE_T, _WAKE_AT_T = 0, 1, 2, 3, 4
 _NO_WAITER = np.iinfo(np.int64).max
+_NOTHING_YET = np.iinfo(np.int64).min
 _HEADER_BYTES = 64
 LOCK_TIMEOUT_S = 0.1  # the lock is held for a few counter updates: this long means its holder is gone
 
@@ -91,7 +98,8 @@ class EventRing:
         os.set_blocking(wake_writer.fileno(), False)  # a full pipe has wake-ups enough: the writer never waits
         ring = cls(shm, capacity, mp.get_context("spawn").Lock(), owner=True, wake=wake, wake_writer=wake_writer)
         ring._counters[:] = 0
-        ring._counters[_WAKE_AFTER_T] = _NO_WAITER
+        ring._counters[_COMPLETE_T] = _NOTHING_YET
+        ring._counters[_WAKE_AT_T] = _NO_WAITER
         return ring
 
     @classmethod
@@ -120,7 +128,7 @@ class EventRing:
         self._lock = mp.get_context("spawn").Lock()
         with self._locked():
             self._counters[_READ] = self._counters[_WRITE]
-            self._counters[_WAKE_AFTER_T] = _NO_WAITER
+            self._counters[_WAKE_AT_T] = _NO_WAITER
         self._drain_wake()  # the old reader's unread wake-ups
         self.broken = False
 
@@ -134,20 +142,27 @@ class EventRing:
         self._last_stats = RingStats(written, read, dropped)
         return self._last_stats
 
-    def write(self, events: EventArray) -> int:
-        """Append events (oldest first); returns how many events (older ones, or the oldest of these) were lost."""
+    def write(self, events: EventArray, complete_through_us: int | None = None) -> int:
+        """Append events (oldest first), and say the stream is complete through complete_through_us if
+        the source knows (else through the newest event's time, less one); returns how many events (older
+        ones, or the oldest of these) were lost."""
         total = len(events)
-        if total == 0:
-            return 0
         if self.broken:
             return total
+        through = _NOTHING_YET if complete_through_us is None else complete_through_us
         try:
-            return self._write(events)
+            if total:
+                return self._write(events, max(through, int(events["t"][-1]) - 1))
+            if through != _NOTHING_YET:
+                with self._locked():
+                    wake = self._complete_locked(through)
+                self._wake_reader(wake)
+            return 0
         except RingLockError:
             self.broken = True
             return total
 
-    def _write(self, events: EventArray) -> int:
+    def _write(self, events: EventArray, through_us: int) -> int:
         total = len(events)
         skipped = max(0, total - self.capacity)  # only the newest `capacity` can be kept
         events = events[skipped:]
@@ -162,17 +177,33 @@ class EventRing:
             self._counters[_READ] = new_read
             self._counters[_DROPPED] += lost
         self._copy_in(start, events)
-        newest = int(events["t"][-1])
         with self._locked():
             self._counters[_WRITE] = start + n
-            self._counters[_NEWEST_T] = newest
-            wake = newest > self._counters[_WAKE_AFTER_T]
-            if wake:
-                self._counters[_WAKE_AFTER_T] = _NO_WAITER  # one wake-up a wait
+            wake = self._complete_locked(through_us)
+        self._wake_reader(wake)
+        return lost
+
+    def _complete_locked(self, through_us: int) -> bool:
+        """(Under the lock, once the events are published.) The stream is complete through this time;
+        whether a reader waits for that."""
+        through_us = max(through_us, int(self._counters[_COMPLETE_T]))
+        self._counters[_COMPLETE_T] = through_us
+        wake = bool(through_us >= self._counters[_WAKE_AT_T])
+        if wake:
+            self._counters[_WAKE_AT_T] = _NO_WAITER  # one wake-up a wait
+        return wake
+
+    def _wake_reader(self, wake: bool) -> None:
         if wake and self._wake_writer is not None:
             with contextlib.suppress(BlockingIOError, OSError):  # full: the reader has wake-ups waiting
                 os.write(self._wake_writer.fileno(), b"\0")
-        return lost
+
+    def complete_through(self) -> int | None:
+        """The time every event up to which has been written (None: nothing yet). Read it before the
+        events (`read`): what it promises has been written by then."""
+        with self._locked():
+            through = int(self._counters[_COMPLETE_T])
+        return None if through == _NOTHING_YET else through
 
     def read(self, max_events: int | None = None) -> EventArray:
         """Everything not read yet (a copy), oldest first, up to max_events. RingLockError if the writer
@@ -201,16 +232,20 @@ class EventRing:
         reader (the counter may lag a write in progress; `read` takes the lock and is exact)."""
         return bool(self._counters[_WRITE] > self._counters[_READ])
 
-    def wait_newer(self, t_us: int, timeout_s: float) -> bool:
-        """Wait (at most timeout_s) until an event newer than t_us has been written and not read; True if
-        one has. RingLockError if the writer died holding the lock."""
-        with self._locked():
-            if self._counters[_WRITE] > self._counters[_READ] and self._counters[_NEWEST_T] > t_us:
-                return True
-            self._counters[_WAKE_AFTER_T] = t_us
-        readable, _, _ = select.select([self._wake.fileno()], [], [], timeout_s)
-        self._drain_wake()
-        return bool(readable)
+    def wait_complete(self, t_us: int, timeout_s: float) -> bool:
+        """Wait (at most timeout_s) until the stream is complete through t_us; True if it is. RingLockError
+        if the writer died holding the lock."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._locked():
+                if self._counters[_COMPLETE_T] >= t_us:
+                    return True
+                self._counters[_WAKE_AT_T] = t_us
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            select.select([self._wake.fileno()], [], [], remaining)
+            self._drain_wake()  # a wake-up left from an earlier wait may have ended this one: look again
 
     def _drain_wake(self) -> None:
         fd = self._wake.fileno()

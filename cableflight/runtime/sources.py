@@ -43,11 +43,15 @@ class EventIntake:
         self.dropped = 0
         self.last_arrival_s = -math.inf
 
-    def __call__(self, events: EventArray) -> None:
+    def __call__(self, events: EventArray, complete_through_us: int | None = None) -> None:
+        """A batch, and (if the source knows) the time its stream is complete through: the estimator's
+        update for that time need not wait for a later event."""
         if len(events) == 0:
+            if complete_through_us is not None:
+                self.worker.write_events(events, complete_through_us)
             return
         now = time.monotonic()
-        self.dropped += self.worker.write_events(events)
+        self.dropped += self.worker.write_events(events, complete_through_us)
         with self._lock:
             self._arrivals.append((int(events["t"][-1]), now))
         self.events += len(events)

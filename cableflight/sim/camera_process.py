@@ -101,8 +101,7 @@ def _run(config: Config, seed: int, step_us: int, ring_handle: RingHandle, poses
                 pose = _pose_at(samples, next_t)
                 if pose is not None:
                     events = camera.step(next_t, pose.position_m, pose.attitude_rad, pose.n)
-                    if len(events):
-                        ring.write(events)
+                    ring.write(events, complete_through_us=next_t)  # the frame is in, events or none
                     counters[_FRAMES] += 1
                 next_t += step_us
     finally:
@@ -169,8 +168,10 @@ class SimCameraProcess:
         except queue.Full:
             self.poses_dropped += 1
 
-    def read(self) -> EventArray:
-        return self.ring.read()
+    def read(self) -> tuple[EventArray, int | None]:
+        """The events rendered since the last read, and the time the camera has rendered through."""
+        complete = self.ring.complete_through()  # first: what it promises has been written
+        return self.ring.read(), complete
 
     def stop(self, timeout_s: float = 2.0) -> None:
         if self._process is None:

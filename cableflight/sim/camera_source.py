@@ -75,9 +75,8 @@ class SimCameraFeed:
                 started = time.monotonic()
                 self.camera.start()
                 while self.camera.alive:
-                    events = self.camera.read()
-                    if len(events):
-                        self.intake(events)
+                    events, complete = self.camera.read()
+                    self.intake(events, complete)
                     await asyncio.sleep(SIM_POLL_S)
                 delay = policy.after_run(time.monotonic() - started)
                 log.warning("sim_camera_died", restart_in_s=delay)

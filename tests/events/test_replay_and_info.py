@@ -31,7 +31,7 @@ def test_replay_is_paced_by_the_recordings_clock(speed: float, offset_s: float, 
     got: list[np.ndarray] = []
 
     async def body() -> float:
-        source = ReplaySource(events, got.append, speed=speed, start_offset_s=offset_s)
+        source = ReplaySource(events, lambda batch, _: got.append(batch), speed=speed, start_offset_s=offset_s)
         started = time.monotonic()
         await source.run()
         return time.monotonic() - started
@@ -82,9 +82,17 @@ def test_a_looped_replay_starts_over_with_its_time_running_on() -> None:
     time never goes back (the estimator's window would refuse it) and each lap is the file itself."""
     events = _events(0.05, 20_000)
     got: list[np.ndarray] = []
+    completes: list[int] = []
 
     async def body() -> ReplaySource:
-        source = ReplaySource(events, got.append, speed=10.0, loop=True)
+        def take(batch: np.ndarray, complete_through_us: int) -> None:
+            # Each batch says the stream is complete up to its edge: nothing later arrives at or before it.
+            assert all(len(b) == 0 or int(b["t"][-1]) <= complete for b, complete in zip(got, completes, strict=True))
+            assert len(batch) == 0 or int(batch["t"][0]) > (completes[-1] if completes else -1)
+            got.append(batch)
+            completes.append(complete_through_us)
+
+        source = ReplaySource(events, take, speed=10.0, loop=True)
         task = asyncio.create_task(source.run())
         while source.laps < 3:
             await asyncio.sleep(0.001)

@@ -105,34 +105,37 @@ def test_a_reader_killed_holding_the_lock_costs_events_not_the_writer_and_renew_
         ring.close()
 
 
-def _wait_then_read(handle: RingHandle, after_t_us: int, out: Any) -> None:
+def _wait_then_read(handle: RingHandle, through_us: int, out: Any) -> None:
     ring = EventRing.attach(handle)
-    woke = ring.wait_newer(after_t_us, 60.0)
-    out.put((woke, ring.read()["t"].tolist()))
+    woke = ring.wait_complete(through_us, 60.0)
+    complete = ring.complete_through()
+    out.put((woke, complete, ring.read()["t"].tolist()))
     ring.close()
 
 
-def test_a_waiting_reader_in_another_process_wakes_when_an_event_passes_its_time() -> None:
+def test_a_waiting_reader_in_another_process_wakes_when_the_stream_is_complete_through_its_time() -> None:
     ring = EventRing.create(1000)
     try:
-        ring.write(_events(0, 5))
-        assert ring.wait_newer(3, 0.0)  # an unread event newer than 3 is there: no wait
-        assert not ring.wait_newer(4, 0.0)  # none newer than the newest written
+        assert ring.complete_through() is None and not ring.wait_complete(-1, 0.0)  # nothing yet
+        ring.write(_events(0, 5))  # events 0..4: complete through 3 (more at 4 may follow)
+        assert ring.complete_through() == 3
+        assert ring.wait_complete(3, 0.0) and not ring.wait_complete(4, 0.0)
+        ring.write(_events(0, 0), complete_through_us=4)  # the source knows better: through 4, no events
+        assert ring.complete_through() == 4
         ring.read()
-        assert not ring.wait_newer(-1, 0.0)  # nothing unread
         ctx = mp.get_context("spawn")
         out = ctx.Queue()
         proc = ctx.Process(target=_wait_then_read, args=(ring.handle, 9, out))
         proc.start()
         # The reader leaves the time it waits for in the header: wait until it is asleep on it, then write
-        # a batch that does not pass it and one that does.
+        # a batch that does not complete the stream through it, and one that does.
         while ring._counters[4] != 9:  # the header field the writer reads
             time.sleep(0.001)
-        ring.write(_events(5, 5))  # newest 9: not newer than 9, no wake-up
+        ring.write(_events(5, 5))  # newest 9: complete through 8 only, no wake-up
         assert ring._counters[4] == 9  # still waiting
-        ring.write(_events(10, 1))
-        woke, got = out.get(timeout=60)
+        ring.write(_events(10, 0), complete_through_us=9)
+        woke, complete, got = out.get(timeout=60)
         proc.join(30)
-        assert woke and got == list(range(5, 11))
+        assert woke and complete == 9 and got == list(range(5, 10))
     finally:
         ring.close()
