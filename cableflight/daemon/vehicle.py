@@ -45,12 +45,29 @@ class Vehicle:
         self.flight, self.route, self.cable = flight, route, cable
         self.cable_ready_after_s = cable_ready_after_s  # a valid estimate this fresh: the NMPC may use it
         self.commands: asyncio.Queue[Action] = asyncio.Queue(COMMAND_QUEUE)
+        # The mode the daemon last asked for, and when: until the heartbeat shows it (1 Hz), a report of
+        # another mode may be the old one still on its way, not a pilot's switch.
+        self._mode_asked: tuple[str, float] | None = None
 
     def request(self, action: Action) -> None:
+        if action in MODES:
+            self._mode_asked = (MODES[action], time.monotonic())
         try:
             self.commands.put_nowait(action)
         except asyncio.QueueFull:
             log.error("command_queue_full", dropped=action.value)
+
+    def _catching_up(self, vehicle: VehicleMode) -> bool:
+        """Whether this mode report may be the one before the daemon's last mode request, still on its way
+        (a resume's GUIDED asked, BRAKE's heartbeat arriving after it: read as the pilot taking over, the
+        flight went to FAILSAFE). A report that stays past HEARTBEAT_CATCH_UP_S is taken as it is."""
+        if self._mode_asked is None:
+            return False
+        mode, asked_s = self._mode_asked
+        if vehicle.mode == mode or time.monotonic() - asked_s > HEARTBEAT_CATCH_UP_S:
+            self._mode_asked = None
+            return False
+        return vehicle.armed
 
     # ----------------------------------------------------------------- commands
     async def run_commands(self) -> None:
@@ -129,7 +146,7 @@ class Vehicle:
             tm = ap.telemetry
             if up and tm.mode is not None:
                 vehicle = VehicleMode(_mode_name(tm.mode), tm.armed)
-                if vehicle != self.flight.vehicle:
+                if vehicle != self.flight.vehicle and not self._catching_up(vehicle):
                     self.flight.vehicle = vehicle
                     self.flight.log.write("vehicle_mode", mode=vehicle.mode, armed=vehicle.armed)
                     self.flight.apply(vehicle)
