@@ -256,3 +256,26 @@ async def _operator_start(flight: Flight, cable: CableFeed, applied: list[Event]
     status = await operator("status")
     assert status["ok"] and status["state"] == "ready" and status["preflight"].startswith("GUID_TIMEOUT")
     assert status["log_lost"] == 0  # records the flight log's disk refused
+
+
+def test_a_mode_report_before_the_daemons_own_request_shows_is_not_taken_as_a_pilots_switch(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A resume asks for GUIDED; BRAKE's heartbeat may still arrive after it (1 Hz): that is the old mode on
+    its way, not the pilot, until the heartbeat has had time to catch up; then a mode other than the one
+    asked is taken as it is, and a disarmed vehicle always is."""
+    import cableflight.daemon.vehicle as vehicle_module
+    from cableflight.daemon.vehicle import HEARTBEAT_CATCH_UP_S, Vehicle
+    from cableflight.mission.states import Action, VehicleMode
+
+    now = [100.0]
+    monkeypatch.setattr(vehicle_module.time, "monotonic", lambda: now[0])
+    vehicle = Vehicle(None, None, CableView(), 0.2)  # type: ignore[arg-type]  # the watch's judgement alone
+    assert not vehicle._catching_up(VehicleMode("BRAKE", True))  # nothing asked: a switch is a switch
+    vehicle.request(Action.MODE_GUIDED)
+    assert vehicle._catching_up(VehicleMode("BRAKE", True))
+    assert not vehicle._catching_up(VehicleMode("BRAKE", False))  # disarmed: never waited for
+    assert not vehicle._catching_up(VehicleMode("GUIDED", True))  # the request shows: done waiting
+    assert not vehicle._catching_up(VehicleMode("LOITER", True))  # and a switch after it is the pilot's
+    vehicle.request(Action.MODE_GUIDED)
+    now[0] += HEARTBEAT_CATCH_UP_S + 0.1
+    assert not vehicle._catching_up(VehicleMode("BRAKE", True))  # still not GUIDED after the catch-up time
