@@ -55,11 +55,12 @@ class LiveCamera:
         n = np.asarray(n_W, dtype=float)
         pivot, n = x + R_WB @ self._attach_B, n / np.linalg.norm(n)
         self._last_t = t_us
-        if self._started and self._last_drawn is not None and self.renderer.is_still(pose):
+        still = self.renderer.is_still(pose)
+        if still and self._started and self._last_drawn is not None:
             return self._step_changed(t_us, pose, pivot, n, self._last_drawn)
         image = self.renderer.render(pose, pivot, n, cable.length_m, cable.diameter_m, self.spec.load_radius_m)
         # The next frame, if still, steps every pixel once more: this one may differ from the ground anywhere.
-        self._last_drawn = [(slice(None), slice(None))] if self.renderer.is_still(pose) else None
+        self._last_drawn = [(slice(None), slice(None))] if still else None
         if not self._started:
             self.sensor.reset(image, t_us)
             self._started = True

@@ -178,14 +178,7 @@ class SceneRenderer:
         img = self._canvas
         for box in self._drawn:
             img[box] = self.ground.mean
-        end_W = pivot_W + length_m * n_W
-        drawn: list[tuple[slice, slice] | None] = []
-        if load_radius_m > 0:
-            drawn.append(self._draw_disc(img, pose.to_camera(pivot_W + (length_m + load_radius_m) * n_W),
-                                         load_radius_m, self.load_reflectance))
-        drawn.append(self._draw_segment(img, pose.to_camera(pivot_W), pose.to_camera(end_W), diameter_m,
-                                        self.cable_reflectance))
-        self._drawn = [b for b in drawn if b is not None]
+        self._drawn = self._draw_load_and_cable(img, pose, pivot_W, n_W, length_m, diameter_m, load_radius_m)
         return img, self._drawn
 
     def render(self, pose: CameraPose, pivot_W: FloatArray, n_W: FloatArray, length_m: float,
@@ -193,9 +186,9 @@ class SceneRenderer:
         """Log intensity of the whole frame with the load and cable (or the ground alone), shape (H, W)."""
         ground = self._ground(pose)
         img = ground.image.copy()
-        end_W = pivot_W + length_m * n_W
-        load_W = pivot_W + (length_m + load_radius_m) * n_W
         if self.sun is not None:
+            end_W = pivot_W + length_m * n_W
+            load_W = pivot_W + (length_m + load_radius_m) * n_W
             spheres = [(pose.centre_W, self.vehicle_radius_m)]
             segments: list[tuple[FloatArray, FloatArray, float]] = []
             if with_cable:
@@ -204,13 +197,21 @@ class SceneRenderer:
                     spheres.append((load_W, load_radius_m))
             casters = Casters(tuple(spheres), tuple(segments))
             img[ground.down] *= self.sun.irradiance(ground.x_m, ground.y_m, self.ground_z_m, casters)
-        if not with_cable:
-            return np.log(img + LOG_EPS)
-        if load_radius_m > 0:
-            self._draw_disc(img, pose.to_camera(load_W), load_radius_m, self.load_reflectance)
-        self._draw_segment(img, pose.to_camera(pivot_W), pose.to_camera(end_W), diameter_m, self.cable_reflectance)
+        if with_cable:
+            self._draw_load_and_cable(img, pose, pivot_W, n_W, length_m, diameter_m, load_radius_m)
         out: FloatArray = np.log(img + LOG_EPS)
         return out
+
+    def _draw_load_and_cable(self, img: FloatArray, pose: CameraPose, pivot_W: FloatArray, n_W: FloatArray,
+                             length_m: float, diameter_m: float, load_radius_m: float) -> list[tuple[slice, slice]]:
+        """Blend the load (a disc) and the cable (a segment) in; the boxes drawn in."""
+        drawn: list[tuple[slice, slice] | None] = []
+        if load_radius_m > 0:
+            drawn.append(self._draw_disc(img, pose.to_camera(pivot_W + (length_m + load_radius_m) * n_W),
+                                         load_radius_m, self.load_reflectance))
+        drawn.append(self._draw_segment(img, pose.to_camera(pivot_W), pose.to_camera(pivot_W + length_m * n_W),
+                                        diameter_m, self.cable_reflectance))
+        return [b for b in drawn if b is not None]
 
     def _box(self, u: FloatArray, v: FloatArray, margin: float) -> tuple[slice, slice] | None:
         cam = self.camera
