@@ -142,10 +142,12 @@ def _rmse_deg(est: FloatArray, truth: FloatArray, windows: list[tuple[float, flo
     return {k: round(float(np.degrees(np.sqrt(np.mean(v**2)))), 3) for k, v in errors.items()}
 
 
-def write_report(log: Path | Sequence[Path], out: Path) -> dict[str, Any]:
+def write_report(log: Path | Sequence[Path], out: Path, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Plots and summary.json from the flight log's records; `extra`: what the caller knows beside them
+    (the dry run: what each of its processes cost), added to the summary."""
     rec = load_records(log)
     out.mkdir(parents=True, exist_ok=True)
-    summary = summarise(rec)
+    summary = summarise(rec) | (extra or {})
     _plots(rec, out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     return summary

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import socket
 import subprocess
 import sys
@@ -170,11 +169,8 @@ class DryRun:
             stop_process(sitl)
         # This flight's files only: a directory used before holds earlier flights' logs too, and a report
         # over all of them added their waypoints and mixed their errors into this one's.
-        summary = write_report(daemon.flightlog.files, self.out / "report")
-        summary["final_state"] = daemon.state.value
-        summary["cpu_cores"] = cpu
-        (self.out / "report" / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-        return summary
+        return write_report(daemon.flightlog.files, self.out / "report",
+                            {"final_state": daemon.state.value, "cpu_cores": cpu})
 
     async def _fly(self, vehicle_pid: int) -> tuple[Daemon, dict[str, float | None]]:
         """Fly the mission; the daemon once it has stopped (its state and its flight log's files), and the
