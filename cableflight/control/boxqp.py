@@ -52,6 +52,7 @@ def solve_box_qp(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, m
         if iteration > 1 and np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
             return BoxQpResult(x, True, iteration - 1, "pdas")
         lower, upper = new_lower, new_upper & ~new_lower
+        # No bound in the guess: its answer is the unconstrained minimiser, solved (factor and all) above.
         solved = unconstrained if not (lower.any() or upper.any()) else _solve_free(H, g, lb, ub, lower, upper)
         if solved is None:
             break
@@ -61,13 +62,12 @@ def solve_box_qp(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, m
 
 def _solve_free(H: FloatArray, g: FloatArray, lb: FloatArray, ub: FloatArray, lower: npt.NDArray[np.bool_],
                 upper: npt.NDArray[np.bool_]) -> FloatArray | None:
-    """Bounds in the active sets held, the free block solved by Cholesky; None if that block is not PD."""
+    """Bounds in the active sets held (some are), the free block solved by Cholesky; None if that block is
+    not PD."""
     x = np.where(lower, lb, np.where(upper, ub, 0.0))
     free = ~(lower | upper)
     if not free.any():
         return x
-    if free.all():
-        return _cholesky_solve(H.copy(), -g)
     fixed = ~free
     rhs = -g[free] - H[np.ix_(free, fixed)] @ x[fixed]
     solved = _cholesky_solve(H[np.ix_(free, free)], rhs)
