@@ -60,7 +60,8 @@ class LinearisationBuffers:
         self._t: FloatArray = np.zeros(1)
         self._F, self._At, self._Bt = np.zeros((N, NX)), np.zeros((N, NX, NX)), np.zeros((N, NU, NX))
         self._buffer, self._trigger = function.buffer()
-        # CasADi's stub asks for a size; the binding takes it from the buffer itself.
+        # CasADi's type stubs declare a size argument that the binding does not take: it reads the size from
+        # the buffer itself.
         for i, arr in enumerate((self._X, self._U, self._t)):
             self._buffer.set_arg(i, arr.data)  # type: ignore[call-arg]
         for i, out in enumerate((self._F, self._At, self._Bt)):

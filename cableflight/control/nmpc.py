@@ -243,8 +243,8 @@ class CondensedRti:
         last_P = gamma[N].T @ P
         H += last_P @ gamma[N]
         H[self._diagonal] += self._r_diag
-        return RtiPreparation(X, U, tension_N, elapsed_s, X + response[:, :, 0], response[:, :, 1 : 1 + NX], gamma, H,
-                         cholesky(H), weighted, last_P)
+        return RtiPreparation(X, U, tension_N, elapsed_s, X + response[:, :, 0], response[:, :, 1 : 1 + NX],
+                              gamma, H, cholesky(H), weighted, last_P)
 
     def _feedback(self, prep: RtiPreparation, x_init: FloatArray, refs: FloatArray, u_ref: FloatArray,
                   tension_N: float) -> tuple[FloatArray, FloatArray] | None:

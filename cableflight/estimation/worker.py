@@ -94,8 +94,8 @@ def _run(config: Config, channels: _Channels, max_backlog_us: int | None, daemon
             # Nothing to do until the stream is complete through the next update's time (or, before the
             # first update, has anything in it).
             ring.wait_complete(-1 if next_update is None else next_update, MAX_IDLE_S)
-            # The attitude after the wait, just before the update: drained before it, the update saw the
-            # attitude of one update period earlier (10 % fewer valid estimates in a dry run).
+            # The attitude after the wait, just before the update: the samples that came while it slept
+            # belong to the updates it wakes for.
             if _drain_attitude(channels.attitude, samples):
                 t, r, p, y = (np.array(c) for c in zip(*samples, strict=True))
                 track = AttitudeTrack.from_samples(t, r, p, y)
